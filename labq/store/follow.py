@@ -22,8 +22,6 @@ import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-import numpy as np
-
 from labq.errors import DataFileError
 from labq.store.reader import Run
 from labq.store.runfile import first_line, open_file
@@ -97,10 +95,10 @@ class Follower:
         """Every committed point, and those new ones whose checksum fails (reads that fail raise)."""
         try:
             with open_file(self.path) as f:
-                run = Run._load(self.path, f)
+                run = Run.read(self.path, f)
                 suspects: list[int] = []
                 start, checked = time.monotonic(), 0
-                for row in run._rows[::-1]:  # the newest first: the one a torn view would have cut
+                for row in run.rows[::-1]:  # the newest first: the one a torn view would have cut
                     key = (int(row["index"]), int(row["crc32"]))
                     if key in self._verified:
                         continue
@@ -108,7 +106,7 @@ class Follower:
                         break
                     checked += 1
                     try:
-                        run._checked_traces(f, row)
+                        run.checked_traces(f, row)
                     except (OSError, ValueError):
                         suspects.append(key[0])
                     else:
@@ -125,9 +123,7 @@ class Follower:
         self._suspect = {i: n for i, n in self._suspect.items() if i in suspects}
         damaged = tuple(sorted(i for i, n in self._suspect.items() if n >= DAMAGED_AFTER))
         if suspects:
-            keep = ~np.isin(run._rows["index"], suspects)
-            run = Run(run.path, run.metadata, run._rows[keep], run._fit_rows, run._truth_rows, run._session_rows,
-                      run._text)  # fmt: skip
+            run = run.without(suspects)
         before = self._snapshot
         changed = before is None or len(before.run) != len(run) or before.damaged != damaged
         self._snapshot = Snapshot(

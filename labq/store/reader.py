@@ -54,7 +54,7 @@ def open_run(path: str | Path) -> Run:
     path = Path(path)
     with open_file(path) as f:
         try:
-            return Run._load(path, f)
+            return Run.read(path, f)
         except (OSError, KeyError, ValueError, TypeError, UnicodeDecodeError) as exc:
             raise DataFileError(str(path), f"damaged run file: {first_line(exc)}") from None
 
@@ -90,7 +90,8 @@ class Run:
         self._points: pd.DataFrame | None = None
 
     @classmethod
-    def _load(cls, path: Path, f: h5py.File) -> Run:
+    def read(cls, path: Path, f: h5py.File) -> Run:
+        """The committed points of the open file `f` that pass their summary checks."""
         metadata = load_metadata(f, str(path))
         counts = committed_counts(f)
         rows = f[S.POINTS][: counts["points"]]
@@ -99,6 +100,14 @@ class Run:
         run = cls(path, metadata, chosen.rows, fit_rows, truth_rows, f[S.SESSIONS][: counts["sessions"]], text)
         run.damaged = chosen.damaged + run.damaged
         run.summaries_checked, run.missing_bytes = chosen.checked, missing_bytes(path)
+        return run
+
+    def without(self, indices: list[int]) -> Run:
+        """This run with the points `indices` left out (a follower's points that are not yet proven)."""
+        keep = ~np.isin(self._rows["index"], indices)
+        run = Run(self.path, self.metadata, self._rows[keep], self._fit_rows, self._truth_rows, self._session_rows,
+                  self._text)  # fmt: skip
+        run.damaged, run.summaries_checked, run.missing_bytes = self.damaged, self.summaries_checked, self.missing_bytes
         return run
 
     # ---- tables ---------------------------------------------------------------------------------
@@ -218,7 +227,7 @@ class Run:
         doc = self._docs[self._at[int(index)]]
         try:
             with open_file(self.path) as f:
-                arrays = self._checked_traces(f, r)
+                arrays = self.checked_traces(f, r)
         except _Damaged:
             problem = f"point {index}: traces do not match their checksum (damaged)"
             raise DataFileError(str(self.path), problem) from None
@@ -272,12 +281,12 @@ class Run:
         with contextlib.nullcontext(file) if file is not None else open_file(self.path) as f:
             for r in self._rows:
                 try:
-                    self._checked_traces(f, r)
+                    self.checked_traces(f, r)
                 except (OSError, ValueError):
                     bad.append(int(r["index"]))
         return bad
 
-    def _checked_traces(self, f: h5py.File, r: np.void) -> dict[str, np.ndarray]:
+    def checked_traces(self, f: h5py.File, r: np.void) -> dict[str, np.ndarray]:
         """A point's trace arrays, checked against its stored checksum (`_Damaged` if they fail it)."""
         arrays = read_traces(f, r)
         if checksum(arrays, self._slice_text(r["text_offset"], r["text_length"]).encode()) != int(r["crc32"]):

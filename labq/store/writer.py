@@ -57,7 +57,7 @@ class RunWriter:
         self._committed_ds = file[S.COMMITTED]
         counts = committed_counts(file)
         self._n_points, self._n_sessions = counts["points"], counts["sessions"]
-        run = Run._load(path, file)  # the committed points that pass their summary checks
+        run = Run.read(path, file)  # the committed points that pass their summary checks
         bad = set(run.verify(file))  # ... and their traces: a damaged point is measured again
         self.damaged: tuple[Damage, ...] = run.damaged + trace_damage(bad)
         self.repaired: Path | None = None  # set by `resume` when it had to rebuild the file (the original)

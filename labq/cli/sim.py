@@ -10,8 +10,6 @@ collide. Every address is printed on stdout and, with `--addresses-json`, writte
 
 from __future__ import annotations
 
-import json
-import os
 import signal
 import threading
 from pathlib import Path
@@ -114,10 +112,10 @@ def _addresses(emulators: dict[str, Any], ports: dict[str, int], host: str, cloc
 
 def _write_json(path: Path, data: dict[str, Any]) -> None:
     """Write atomically, so a client polling for the file never reads half of it."""
-    tmp = path.with_name(path.name + ".tmp")
+    from labq.atomic import replace_json
+
     try:
-        tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
-        os.replace(tmp, path)
+        replace_json(path, data, indent=2)
     except OSError as exc:
         raise InputError(str(path), f"cannot write: {exc.strerror or exc}") from None
 

@@ -16,6 +16,7 @@ process that is gone), which `writer_alive` recognises.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -24,6 +25,7 @@ from collections import deque
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from labq.atomic import replace_json
 from labq.store.records import utc_now
 
 if TYPE_CHECKING:
@@ -95,12 +97,9 @@ class StatusBoard:
     def _write(self) -> None:
         self._doc["updated_utc"] = utc_now()
         self._doc["recent"] = list(self._recent)
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        try:
-            tmp.write_text(json.dumps(self._doc, ensure_ascii=False, allow_nan=False), encoding="utf-8")
-            os.replace(tmp, self.path)
-        except OSError:
-            pass  # advisory: a status that cannot be written must not stop the run (its file is the record)
+        # advisory: a status that cannot be written must not stop the run (its file is the record)
+        with contextlib.suppress(OSError):
+            replace_json(self.path, self._doc)
 
 
 def read_status(run_file: str | Path) -> dict[str, Any] | None:

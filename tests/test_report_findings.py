@@ -173,3 +173,16 @@ def test_a_run_with_two_drive_levels_is_tested_for_amplitude_dependence(device, 
     findings, tests = diagnose(cmp, calibrate(cmp, run.models), run.models)
     assert "amplitude_dependence" in named_kinds(findings)
     assert {"amplitude_dependence", "amplitude_f0"} <= {t.kind for t in tests}
+
+
+def test_each_calibration_finding_quotes_its_own_diagnosis(device):
+    # The extra-loss line mentions "gas damping" ("no point free of gas damping"): the gas-scale finding
+    # must still quote the gas-damping line, not the extra-loss one.
+    for seed in (6, 8):  # seeds whose sealed devices show both
+        findings, _ = _run(device, None, seed, design=SEALED_ONLY_DESIGN)
+        assert {"gas_scale", "extra_loss"} <= {f.kind for f in findings}
+        for f in findings:
+            if f.kind == "gas_scale":
+                assert f.detail.startswith("gas damping"), f.detail
+            if f.kind == "extra_loss":
+                assert f.detail.startswith(("unmodelled", "the model's loss")), f.detail

@@ -130,7 +130,7 @@ class _Group:
             return []
         dof = None if cal.sigma_from == "q_sigma" else max(cal.n - len(cal.parameters), 0)
         out = []
-        x_words, s_words = ("unmodelled", "too large"), ("gas damping",)
+        x_words, s_words = ("unmodelled", "the model's loss is too large"), ("gas damping",)  # how each line begins
         checks = (
             ("extra_inverse_q", "extra_loss", cal.extra_inverse_q, cal.extra_inverse_q_sigma, x_words),
             ("air_scale", "gas_scale", cal.air_scale - 1.0, cal.air_scale_sigma, s_words),
@@ -140,7 +140,7 @@ class _Group:
                 continue
             p = two_sided_p(value / sigma, dof)
             if math.isfinite(p) and p < ALPHA:
-                text = next((d for d in cal.diagnosis if any(w in d for w in words)), "")
+                text = next((d for d in cal.diagnosis if d.startswith(words)), "")
                 evidence = f"{cal.n} points, calibration {' + '.join(cal.parameters)} ({cal.sigma_from})"
                 out.append(Finding(self.device, self.mode, kind, f"{text}; evidence: {evidence}", p))
         return out

@@ -20,7 +20,6 @@ left out, so a resumed run measures it again. `RunWriter.resume` repairs when it
 from __future__ import annotations
 
 import contextlib
-import errno
 import os
 from pathlib import Path
 from typing import Any
@@ -28,15 +27,15 @@ from typing import Any
 import h5py
 import numpy as np
 
-from labq import __version__
 from labq.errors import DataFileError, InputError, LabqError
 from labq.locks import FileLock, LockedError, acquire, holder_text
+from labq.store import image
 from labq.store import schema as S
 from labq.store.encode import EncodedPoint, encode_point, fit_rows, point_row, truth_rows
 from labq.store.integrity import SUMMARY_CRC, Damage, summary_checksum, trace_damage
 from labq.store.reader import Run, open_run
 from labq.store.records import PointRecord, RunMetadata, utc_now
-from labq.store.runfile import check_format, committed_counts, first_line, load_metadata, open_file, write_metadata
+from labq.store.runfile import check_format, committed_counts, first_line, load_metadata, open_file
 
 _OPEN: set[Path] = set()  # run files open for writing in this process
 
@@ -96,10 +95,10 @@ class RunWriter:
                 raise InputError(str(path), "already exists (resume it, or choose another name)")
             if metadata.seed is not None and not -(2**63) <= metadata.seed < 2**63:
                 raise InputError(str(path), f"seed {metadata.seed} does not fit in 64 bits", field="seed")
-            image = _new_file_image(metadata, [None] if _history is None else list(_history))
+            file_image = image.new_file_image(metadata, [None] if _history is None else list(_history))
             tmp = path.with_name(path.name + ".creating")  # ours while we hold the lock: a stale one is replaced
             try:
-                _write_image(tmp, image, durable)
+                image.write_image(tmp, file_image, durable)
                 os.replace(tmp, path)
             except BaseException as exc:  # a full disk, or a stop request: no half-made file is left
                 with contextlib.suppress(OSError):
@@ -201,8 +200,8 @@ class RunWriter:
         if self._f is None:
             raise DataFileError(str(self.path), "the writer is closed")
         encoded = encode_point(point, str(self.path), stored=self._completed, simulation=self.metadata.simulation)
-        needed = sum(a.nbytes for a in encoded.arrays.values()) + encoded.text_length + SPACE_MARGIN_BYTES
-        free = _free_bytes(self.path.parent)
+        needed = sum(a.nbytes for a in encoded.arrays.values()) + encoded.text_length + image.SPACE_MARGIN_BYTES
+        free = image.free_bytes(self.path.parent)
         if free < needed:
             self.close()
             raise DataFileError(str(self.path), f"writing point {point.index} failed: No space left on device "
@@ -275,7 +274,7 @@ class RunWriter:
             self._sync()
 
     def _add_session(self, kind: str) -> None:
-        _write_session(self._f, self._n_sessions, kind, self._n_points)
+        image.write_session(self._f, self._n_sessions, kind, self._n_points)
         self._sync()
         self._n_sessions += 1
         self._committed_ds[1] = self._n_sessions
@@ -323,76 +322,6 @@ def lock_run_file(path: str | Path) -> FileLock:
         raise DataFileError(str(path), f"in use by another process: {holder_text(exc.holder)}") from None
     except LabqError as exc:
         raise DataFileError(str(path), str(exc)) from None
-
-
-def _new_file_image(metadata: RunMetadata, history: list[Any]) -> bytes:
-    """A new run file's bytes, built in memory: HDF5 never writes to a disk that may be full."""
-    with h5py.File(f"labq-new-{id(metadata)}", "w", driver="core", backing_store=False) as f:
-        _build(f, metadata)
-        for i, row in enumerate(history):
-            _write_session(f, i, "create", 0, row)
-        f[S.COMMITTED][:] = [0, len(history)]
-        f.flush()
-        return f.id.get_file_image()
-
-
-def _write_image(path: Path, image: bytes, durable: bool) -> None:
-    """Write `image` to `path`, leaving its runs of zeros as holes (the space reserved for traces)."""
-    if _free_bytes(path.parent) < _nonzero_bytes(image) + SPACE_MARGIN_BYTES:
-        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
-    try:
-        view = memoryview(image)
-        for at in range(0, len(image), _BLOCK):
-            block = view[at : at + _BLOCK]
-            if block != _ZEROS[: len(block)]:
-                os.pwrite(fd, block, at)
-        os.ftruncate(fd, len(image))
-        if durable:
-            os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-_BLOCK = 1 << 16
-_ZEROS = bytes(_BLOCK)
-SPACE_MARGIN_BYTES = 1 << 20  # room for HDF5's own growth (chunk index, grown datasets) beyond a point's data
-
-
-def _nonzero_bytes(image: bytes) -> int:
-    return sum(_BLOCK for at in range(0, len(image), _BLOCK) if image[at : at + _BLOCK].strip(b"\0"))
-
-
-def _free_bytes(directory: Path) -> int:
-    try:
-        st = os.statvfs(directory)
-    except OSError:
-        return 1 << 62  # unknown: let the write itself say
-    return st.f_bavail * st.f_frsize
-
-
-def _build(f: h5py.File, m: RunMetadata) -> None:
-    write_metadata(f, m)
-    f.create_dataset(S.COMMITTED, data=np.zeros(2, dtype="<i8"))
-    f[S.COMMITTED].attrs["fields"] = list(S.COMMITTED_FIELDS)
-    for store in S.STORES:
-        dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
-        dcpl.set_alloc_time(h5py.h5d.ALLOC_TIME_EARLY)  # space exists before any point is written
-        if store.dtype.names is None:  # traces and text: growth only reserves space, no fill is written
-            dcpl.set_fill_time(h5py.h5d.FILL_TIME_NEVER)
-        ds = f.create_dataset(
-            store.path, shape=(store.chunk,), maxshape=(None,), chunks=(store.chunk,), dtype=store.dtype,
-            fillvalue=store.fill, dcpl=dcpl,
-        )
-        ds.attrs["description"] = store.description
-
-
-def _write_session(f: h5py.File, at: int, kind: str, points_at_start: int, row: Any = None) -> None:
-    ds = f[S.SESSIONS]
-    if at >= ds.shape[0]:
-        ds.resize((ds.shape[0] + S.STORE_BY_PATH[S.SESSIONS].chunk,))
-        f.flush()
-    ds[at] = row if row is not None else (kind.encode(), utc_now().encode(), __version__.encode(), points_at_start)
 
 
 def _cursors(rows: np.ndarray, fits: h5py.Dataset) -> dict[str, int]:

@@ -26,6 +26,7 @@ from typing import Any
 import labq.bench
 import labq.runner.conditions as conditions
 import labq.runner.engine as engine
+import labq.store.image as image
 import labq.store.writer as writer
 from labq.bench.live import Bench
 from labq.cli import main
@@ -66,7 +67,7 @@ def _install(phase: str, signum: int, raising: set[str], bench: list[Bench], sen
         return opened
 
     labq.bench.open_bench = open_bench
-    before(writer, "_write_image", "create")
+    before(image, "write_image", "create")
     before(conditions, "hold_in_band", "settle")
     before(engine, "measure_point", "measure")
     before(writer.RunWriter, "append", "store")

@@ -312,9 +312,9 @@ def small_disk(tmp_path):
             assert os.system(f"mount -t tmpfs -o size={size} tmpfs {directory}") == 0
             mounted.append(directory)
         else:
-            import labq.store.writer as writer
+            from labq.store import image
 
-            patch.setattr(writer, "_free_bytes", lambda _d: size)
+            patch.setattr(image, "free_bytes", lambda _d: size)
         return directory
 
     make.real = real  # type: ignore[attr-defined]
@@ -336,16 +336,16 @@ def test_disk_full_at_creation_leaves_nothing(small_disk, tiny_protocol, size):
 def test_disk_full_mid_run_keeps_every_committed_point_and_resumes(
     small_disk, tiny_protocol, pristine_run, tmp_path, monkeypatch
 ):
-    import labq.store.writer as writer
+    from labq.store import image
 
     if small_disk.real:  # room for the new file (its written blocks and the writer's spare MiB), not a point more
-        image = writer._new_file_image(open_run(pristine_run).metadata, [None])
-        disk = small_disk(writer._nonzero_bytes(image) + writer.SPACE_MARGIN_BYTES + 16384)
+        first_bytes = image.new_file_image(open_run(pristine_run).metadata, [None])
+        disk = small_disk(image.nonzero_bytes(first_bytes) + image.SPACE_MARGIN_BYTES + 16384)
         code, _, err = labq("run", tiny_protocol, "--out", disk / "a.h5", "--quiet")
     else:
         disk = small_disk(1 << 40)
         free = iter([1 << 40])  # the new file fits (the first look), then the disk is full
-        monkeypatch.setattr(writer, "_free_bytes", lambda _directory: next(free, 0))
+        monkeypatch.setattr(image, "free_bytes", lambda _directory: next(free, 0))
         code, _, err = cli("run", tiny_protocol, "--out", disk / "a.h5", "--quiet")
         monkeypatch.undo()
     assert one_line_error(code, err) and "writing point 0 failed: No space left on device" in err, err
@@ -367,8 +367,8 @@ def test_disk_full_inside_hdf5_gives_the_reason_and_a_readable_file(small_disk, 
 import sys
 sys.path.insert(0, {str(Path(__file__).resolve().parents[1])!r})
 from store_kill_writer import sample_metadata, sample_point
-import labq.store.writer as writer
-writer._free_bytes = lambda directory: 1 << 62   # no preflight: HDF5 meets the full disk itself
+import labq.store.image as image
+image.free_bytes = lambda directory: 1 << 62   # no preflight: HDF5 meets the full disk itself
 from labq.errors import LabqError
 from labq.store import RunWriter
 n = 0

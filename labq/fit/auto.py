@@ -58,6 +58,8 @@ def fit_method(name: str, data: FrequencyResponse | Ringdown) -> FitResult:
             method = SWEEP_METHODS[name]
         except KeyError:
             raise FitError(f"unknown method {name!r}: choose from {', '.join(METHODS)}") from None
+        if name == "lorentzian":  # the read times: an up/down sweep's drift is fitted
+            return fit_lorentzian(data.frequency_hz, data.response, settle_s=settle_time_s(data), time_s=data.time_s)
         return method(data.frequency_hz, data.response, settle_s=settle_time_s(data))
     raise FitError(f"cannot fit a {type(data).__name__}: expected a FrequencyResponse or a Ringdown")
 

@@ -68,6 +68,40 @@ def neighbour_correlation(residual: np.ndarray) -> float:
     return float(np.vdot(r[:-1], r[1:]).real / power) if power > 0 and r.size > 2 else 0.0
 
 
+def filtered_noise_autocorrelation(
+    dt_s: float, time_constant_s: float | None, filter_order: int | None
+) -> np.ndarray:
+    """ρ(k·dt) for k = 0, 1, ... until it falls under 1e-9: the output autocorrelation of white noise
+    behind an n-stage RC filter (the Matérn form in `filtered_noise_correlation`); [1.0] with no filter."""
+    if not time_constant_s or not dt_s > 0:
+        return np.ones(1)
+    p = max(1, int(filter_order or 1)) - 1
+    coef = [math.factorial(p + i) / (math.factorial(i) * math.factorial(p - i)) for i in range(p + 1)]
+    norm = math.factorial(p) / math.factorial(2 * p)
+    step = dt_s / float(time_constant_s)
+    out = [1.0]
+    k = 1
+    while k < 1_000_000:
+        x = k * step
+        r = math.exp(-x) * norm * sum(c * (2 * x) ** (p - i) for i, c in enumerate(coef))
+        if r < 1e-9:
+            break
+        out.append(r)
+        k += 1
+    return np.asarray(out)
+
+
+def correlate_rows(rows: np.ndarray, rho: np.ndarray) -> np.ndarray:
+    """R·row for each row, R the symmetric Toeplitz correlation matrix of `rho` (rows of length n)."""
+    if rho.size == 1:
+        return rows.copy()
+    from scipy.signal import fftconvolve
+
+    kernel = np.r_[rho[:0:-1], rho]
+    m = rho.size - 1
+    return fftconvolve(rows, kernel[None, :], axes=1)[:, m : m + rows.shape[1]]
+
+
 def filtered_noise_correlation(
     dt_s: float, time_constant_s: float | None, filter_order: int | None
 ) -> tuple[float, float]:

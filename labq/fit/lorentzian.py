@@ -5,6 +5,11 @@
 a, b0, b1 complex (amplitude with phase, feedthrough offset and slope), s = ±1 the sense in which the
 response circles (fixed from the data, so X + iY and X − iY conventions both fit). Solved by variable
 projection on (f0, ln Γ) in span-scaled units; σ from the full 8-parameter Jacobian scaled by the residuals.
+
+With the read time of each point (`time_s`) and a sweep whose time order is not its frequency order (an
+up/down pair, `labq.runner.measurement.measure_sweep`), the centre may move linearly in time,
+f0(t) = f0 + ḟ·(t − t_mid), fitted as a third nonlinear parameter (docs/fitting.md#drift): Q and f0 are
+then those at the sweep's mid time, and their σ include the drift's.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ import numpy as np
 
 from labq.fit import checks, varpro
 from labq.fit.flags import (
+    DRIFT_BIAS,
     FEW_POINTS_IN_LINEWIDTH,
     LOW_SNR,
     LOW_SNR_REL_SIGMA,
@@ -27,6 +33,9 @@ from labq.fit.flags import (
 from labq.results import FitResult
 
 N_PARAMS = 8
+DRIFT_MAX_TIME_CORRELATION = 0.9  # |corr(f, t)| above this: drift and width cannot be told apart
+DRIFT_BIAS_LINEWIDTHS = 0.1  # drift_bias: f0 moved more than this many Γ during the sweep (significantly)
+DRIFT_SIGNIFICANCE = 3.0  # ... and by more than this many σ of the fitted rate
 _LN_GAMMA_RANGE = (-18.0, 8.0)  # Γ between 1e-8 and 3e3 half-spans
 
 
@@ -48,6 +57,21 @@ class LorentzianSolution:
     n: int
     converged: bool
     iterations: int
+    drift_hz_per_s: float = 0.0  # ḟ, when fitted (f0 is the centre at time_centre_s)
+    drift_sigma_hz_per_s: float = math.nan  # nan: not fitted
+    time_centre_s: float = math.nan
+    duration_s: float = math.nan  # first to last read
+
+    @property
+    def drift_fitted(self) -> bool:
+        return math.isfinite(self.drift_sigma_hz_per_s)
+
+    @property
+    def drift_linewidths(self) -> float:
+        """How far f0 moved during the sweep, in linewidths (0 when the drift was not fitted)."""
+        if not self.drift_fitted:
+            return 0.0
+        return abs(self.drift_hz_per_s) * self.duration_s / self.linewidth_hz
 
     @property
     def q(self) -> float:
@@ -67,21 +91,25 @@ class LorentzianSolution:
         return self.amplitude / (1.0 + x)
 
 
-def _basis(u: np.ndarray, sense: int):
+def _basis(u: np.ndarray, sense: int, v: np.ndarray | None = None):
+    """θ = (u0, ln γ), or (u0, ln γ, β) with the centre u0 + β·v moving in the scaled time v."""
     fixed = np.empty((3, u.size), dtype=complex)
     fixed[1] = 1.0
     fixed[2] = u
 
     def basis(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         u0, gamma = theta[0], math.exp(theta[1])
-        w = (2j * sense / gamma) * (u - u0)
+        centre = u0 if v is None else u0 + theta[2] * v
+        w = (2j * sense / gamma) * (u - centre)
         lor = 1.0 / (1.0 + w)
         rows = fixed.copy()
         rows[0] = lor
         lor2 = lor * lor
-        d = np.empty((2, 1, u.size), dtype=complex)
+        d = np.empty((2 if v is None else 3, 1, u.size), dtype=complex)
         d[0, 0] = lor2 * (2j * sense / gamma)
         d[1, 0] = lor2 * w
+        if v is not None:
+            d[2, 0] = d[0, 0] * v
         return rows, d
 
     return basis
@@ -171,8 +199,28 @@ def start_estimate(frequency_hz: object, response: object) -> dict[str, float]:
     }
 
 
-def solve_lorentzian(frequency_hz: object, response: object) -> LorentzianSolution:
-    """Fit the complex Lorentzian with background; raises `FitError` on degenerate data."""
+def _read_times(frequency_hz: object, time_s: object | None) -> np.ndarray | None:
+    """The read times in the frequency order `axis_and_response` sorts to, or None when the drift cannot
+    be told from the width (no times, times not finite, or time order ≈ frequency order)."""
+    if time_s is None:
+        return None
+    f = np.asarray(frequency_hz, dtype=float)
+    t = np.asarray(time_s, dtype=float)
+    if t.shape != f.shape or t.size < checks.MIN_SWEEP_POINTS + 1 or not np.all(np.isfinite(t)) or np.ptp(t) <= 0:
+        return None
+    t = t[np.argsort(f, kind="stable")]
+    f = np.sort(f, kind="stable")
+    if abs(float(np.corrcoef(f, t)[0, 1])) > DRIFT_MAX_TIME_CORRELATION:
+        return None
+    return t
+
+
+def solve_lorentzian(frequency_hz: object, response: object, time_s: object | None = None) -> LorentzianSolution:
+    """Fit the complex Lorentzian with background; raises `FitError` on degenerate data.
+
+    `time_s`: the read time of each point; when the time order differs enough from the frequency order
+    (|corr| ≤ 0.9, an up/down pair), f0 is fitted linear in time as well."""
+    t = _read_times(frequency_hz, time_s)
     f, z = checks.axis_and_response(frequency_hz, response, "frequency_hz", checks.MIN_SWEEP_POINTS)
     fc = 0.5 * (f[0] + f[-1])
     h = 0.5 * (f[-1] - f[0])
@@ -190,13 +238,26 @@ def solve_lorentzian(frequency_hz: object, response: object) -> LorentzianSoluti
         theta0, sense = _best_start(u, z, multistart=True)
         basis = _basis(u, sense)
         sol = varpro.solve(z, basis, theta0, bounds=inside)
+    drift: dict[str, float] = {}
+    if t is not None:  # from the static fit, the centre free to move in time
+        tc, ht = 0.5 * float(t.min() + t.max()), 0.5 * float(np.ptp(t))
+        v = (t - tc) / ht
+        basis_d = _basis(u, sense, v)
+        sol_d = varpro.solve(z, basis_d, np.r_[sol.theta, 0.0], bounds=lambda th: inside(th) and abs(th[2]) < 50.0)
+        if sol_d.cost <= sol.cost:
+            sol, basis = sol_d, basis_d
+            drift = {"time_centre_s": tc, "duration_s": 2 * ht, "scale": h / ht}
     rows, drows = basis(sol.theta)
     a = sol.coef[0]
     u0, gamma = float(sol.theta[0]), math.exp(float(sol.theta[1]))
-    jac = np.empty((N_PARAMS, u.size), dtype=complex)
+    n_nl = drows.shape[0]
+    jac = np.empty((6 + n_nl, u.size), dtype=complex)
     jac[:6] = varpro.complex_rows(rows)
-    jac[6:8] = a * drows[:, 0]  # ∂/∂u0, ∂/∂ln γ
+    jac[6:] = a * drows[:, 0]  # ∂/∂u0, ∂/∂ln γ (, ∂/∂β)
     cov, s2 = varpro.covariance(jac, sol.cost, u.size)
+    if drift:
+        drift["rate"] = float(sol.theta[2]) * drift["scale"]
+        drift["sigma"] = math.sqrt(max(cov[8, 8], 0.0)) * drift["scale"]
     # (u0, ln γ) -> (f0, Γ): f0 = fc + h u0, Γ = h γ
     g = np.array([[h, 0.0], [0.0, h * gamma]])
     cov_fg = g @ cov[6:8, 6:8] @ g.T
@@ -219,6 +280,10 @@ def solve_lorentzian(frequency_hz: object, response: object) -> LorentzianSoluti
         n=int(u.size),
         converged=sol.converged,
         iterations=sol.iterations,
+        drift_hz_per_s=drift.get("rate", 0.0),
+        drift_sigma_hz_per_s=drift.get("sigma", math.nan),
+        time_centre_s=drift.get("time_centre_s", math.nan),
+        duration_s=drift.get("duration_s", math.nan),
     )
 
 
@@ -261,21 +326,38 @@ def sweep_flags(
     return flags
 
 
+def drift_flags(sol: LorentzianSolution) -> list[str]:
+    """`drift_bias`: f0 moved significantly (over 3σ of the fitted rate) and by more than 0.1 Γ during the
+    sweep. Q is corrected for a linear drift, but a device that drifts that much is not settled, and a
+    drift that is not linear in time is only partly corrected (docs/fitting.md#drift)."""
+    if not sol.drift_fitted:
+        return []
+    significant = abs(sol.drift_hz_per_s) > DRIFT_SIGNIFICANCE * sol.drift_sigma_hz_per_s
+    return [DRIFT_BIAS] if significant and sol.drift_linewidths > DRIFT_BIAS_LINEWIDTHS else []
+
+
 def fit_lorentzian(
-    frequency_hz: object, response: object, *, settle_s: float | None = None, noise_sigma: float | None = None
+    frequency_hz: object,
+    response: object,
+    *,
+    settle_s: float | None = None,
+    noise_sigma: float | None = None,
+    time_s: object | None = None,
 ) -> FitResult:
     """Q from a complex sweep (response = X + iY) by the complex Lorentzian with complex background.
 
     `settle_s`: the wait per frequency step, to flag a sweep faster than the resonator settles.
     `noise_sigma`: the noise per quadrature if known (else estimated from the residuals), for χ²_red.
+    `time_s`: the read time of each point; on an up/down sweep the drift of f0 is fitted and Q corrected.
     """
-    sol = solve_lorentzian(frequency_hz, response)
+    sol = solve_lorentzian(frequency_hz, response, time_s)
     sigma_n = float(noise_sigma) if noise_sigma else checks.difference_noise_sigma(sol.residual)
     require_resonance(frequency_hz, response, sol)
     chi2 = checks.reduced_chi2(sol.s2, sigma_n)
     q, q_sigma = sol.q, sol.q_sigma
     snr = abs(sol.amplitude) / sigma_n if sigma_n > 0 else math.inf
     flags = sweep_flags(np.asarray(frequency_hz, dtype=float), sol.f0_hz, sol.linewidth_hz, q, q_sigma, snr, settle_s)
+    flags += drift_flags(sol)
     if not sol.converged or checks.poor_fit(chi2, 2 * sol.n - N_PARAMS):
         flags.append(POOR_FIT)
     bg = sol.background_at(sol.f0_hz)
@@ -303,5 +385,15 @@ def fit_lorentzian(
             "snr": snr,
             "sense": float(sol.sense),
             "iterations": float(sol.iterations),
+            **(
+                {
+                    "drift_hz_per_s": sol.drift_hz_per_s,
+                    "drift_sigma_hz_per_s": sol.drift_sigma_hz_per_s,
+                    "drift_linewidths": sol.drift_linewidths,
+                    "time_centre_s": sol.time_centre_s,
+                }
+                if sol.drift_fitted
+                else {}
+            ),
         },
     )

@@ -37,14 +37,18 @@ def fit_phase(frequency_hz: object, response: object, *, settle_s: float | None 
     u = (f - fc) / h
     s = sol.sense
 
+    def width_of(p: np.ndarray) -> float:
+        # clamped: a trial step of LM may try a width of e^800 (OverflowError), or 0
+        return math.exp(min(max(float(p[2]), -700.0), 700.0))
+
     def model(p: np.ndarray) -> np.ndarray:
-        return p[0] - s * np.arctan(2 * (u - p[1]) / math.exp(p[2]))
+        return p[0] - s * np.arctan(2 * (u - p[1]) / width_of(p))
 
     def residual(p: np.ndarray) -> np.ndarray:
         return weight * _wrap(phase - model(p))
 
     def jacobian(p: np.ndarray) -> np.ndarray:
-        g = math.exp(p[2])
+        g = width_of(p)
         x = 2 * (u - p[1]) / g
         dx = s / (1 + x * x)
         # ∂r/∂p = −w ∂model/∂p

@@ -12,6 +12,7 @@ lock-in time constant is known its transient is dropped: 5, 7, 9, 10 time consta
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -33,8 +34,9 @@ def transient_s(time_constant_s: float | None, filter_order: int | None) -> floa
     return SETTLING_TIME_CONSTANTS.get(order, 10.0 + 1.5 * (order - 4)) * float(time_constant_s)
 
 
-def _basis(v: np.ndarray, extra_rows: np.ndarray | None = None, *, constant: bool = True):
-    """Rows [e^{(−k + iw)v}, 1 (if `constant`), extra...] and the derivatives of the first by (k, w)."""
+def _basis(v: np.ndarray, extra_rows: np.ndarray | None = None, *, constant: bool = True, chirp: bool = False):
+    """Rows [e^{(−k + iw)v (+ iβv²)}, 1 (if `constant`), extra...] and the derivatives of the first by
+    (k, w) or, with `chirp`, (k, w, β)."""
     n_extra = 0 if extra_rows is None else extra_rows.shape[0]
     fixed = np.empty((1 + int(constant) + n_extra, v.size), dtype=complex)
     if constant:
@@ -70,11 +72,16 @@ def _basis(v: np.ndarray, extra_rows: np.ndarray | None = None, *, constant: boo
     def basis(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         k, w = float(theta[0]), float(theta[1])  # decay rate and angular detuning per scaled time unit
         rows = fixed.copy()
-        rows[0] = exponential(k, w)
-        d = np.empty((2, 1, n), dtype=complex)  # in place: large temporaries cost page faults
+        if chirp:  # the phase iβv²: f0 moving linearly during the record
+            rows[0] = np.exp(np.maximum(-k * v, -300.0) + 1j * (w * v + float(theta[2]) * v * v))
+        else:
+            rows[0] = exponential(k, w)
+        d = np.empty((3 if chirp else 2, 1, n), dtype=complex)  # in place: large temporaries cost page faults
         np.multiply(rows[0], v, out=d[1, 0])
         np.negative(d[1, 0], out=d[0, 0])
         d[1, 0] *= 1j
+        if chirp:
+            np.multiply(d[1, 0], v, out=d[2, 0])
         return rows, d
 
     return basis
@@ -159,6 +166,102 @@ def start_estimate(time_s: object, envelope: object) -> dict[str, float]:
     }
 
 
+SIGNIFICANCE = 0.01  # false-alarm probability of the nested-model F-tests (filter terms, chirp)
+
+
+@dataclass(frozen=True)
+class _Model:
+    """One fitted variant of the ring-down model and what its noise-weighted statistics need."""
+
+    sol: varpro.Projection
+    rows: np.ndarray
+    jac: np.ndarray  # one row per real parameter: 2 per complex coefficient, then (k, w[, β])
+    n_lin: int
+    n_transient: int
+    chirp: bool
+    a_inv: np.ndarray  # (JᵀJ)⁻¹
+    b: np.ndarray  # Jᵀ R J: R the noise correlation of the samples
+    trace_pr: float  # tr(P R): the noise the fit absorbs, in samples (= parameters for white noise)
+
+    @property
+    def cost(self) -> float:
+        return self.sol.cost
+
+    def s2(self, n: int) -> float:
+        """Noise variance per quadrature: E[cost] = σ²·(2n − tr(P R)) for correlated samples too."""
+        dof = 2 * n - self.trace_pr
+        return self.cost / dof if dof > 0 else math.nan
+
+    def covariance(self, n: int) -> np.ndarray:
+        """The sandwich (JᵀJ)⁻¹ JᵀRJ (JᵀJ)⁻¹ σ² of least squares on correlated noise."""
+        return self.a_inv @ self.b @ self.a_inv * self.s2(n)
+
+
+def _fit_model(
+    v: np.ndarray,
+    z: np.ndarray,
+    transient: np.ndarray | None,
+    n_transient: int,
+    residual: bool,
+    chirp: bool,
+    starts: list[np.ndarray],
+    rho: np.ndarray,
+) -> _Model:
+    """Fit one variant (the `n_transient` slowest filter terms, chirp or not) from the best of `starts`."""
+    extra = None if transient is None or n_transient == 0 else transient[transient.shape[0] - n_transient :]
+    basis = _basis(v, extra, constant=residual, chirp=chirp)
+    starts = [np.r_[th[:2], th[2] if th.size > 2 else 0.0] if chirp else th[:2] for th in starts]
+
+    def inside(theta: np.ndarray) -> bool:
+        return bool(-50.0 < theta[0] < 5000.0 and (not chirp or abs(theta[2]) < 1e4))
+
+    if v.size <= MULTISTART_SAMPLES or len(starts) == 1:
+        sol = varpro.solve(z, basis, min(starts, key=lambda th: varpro.cost_at(z, basis, th)), bounds=inside)
+    else:  # long records: the first estimate, the others only if it fails
+        sol = varpro.solve(z, basis, starts[0], bounds=inside)
+        if not (sol.converged and sol.theta[0] > 0):
+            for th in starts[1:]:
+                other = varpro.solve(z, basis, th, bounds=inside)
+                if other.cost < sol.cost:
+                    sol = other
+    rows, drows = basis(sol.theta)
+    n_lin = rows.shape[0]
+    jac = np.empty((2 * n_lin + drows.shape[0], v.size), dtype=complex)
+    jac[: 2 * n_lin] = varpro.complex_rows(rows)
+    jac[2 * n_lin :] = sol.coef[0] * drows[:, 0]
+    a = varpro.real_gram(jac)
+    try:
+        a_inv = np.linalg.inv(a)
+    except np.linalg.LinAlgError:
+        a_inv = np.full(a.shape, np.nan)
+    return _with_noise(_Model(sol, rows, jac, n_lin, n_transient, chirp, a_inv, a, float(a.shape[0])), rho)
+
+
+def _with_noise(model: _Model, rho: np.ndarray) -> _Model:
+    """The model's statistics for samples of noise correlation `rho` (the fit itself does not change)."""
+    if rho.size == 1:
+        return replace(model, b=varpro.real_gram(model.jac), trace_pr=float(model.jac.shape[0]))
+    jac = np.ascontiguousarray(model.jac)
+    b = jac.view(float) @ np.ascontiguousarray(checks.correlate_rows(jac, rho)).view(float).T
+    return replace(model, b=b, trace_pr=float(np.trace(model.a_inv @ b)))
+
+
+def _significant(small: _Model, big: _Model, n: int) -> bool:
+    """Nested-model F-test: does `big` lower the cost more than noise would (false alarm `SIGNIFICANCE`)?
+    The expected drop under the null is σ²·(tr(P_big R) − tr(P_small R)), so correlated samples count
+    as what they are worth; the test's degrees of freedom are the extra real parameters."""
+    from scipy.stats import f as f_dist
+
+    extra = big.jac.shape[0] - small.jac.shape[0]
+    absorbed = big.trace_pr - small.trace_pr
+    s2 = big.s2(n)
+    if not (extra > 0 and absorbed > 0 and s2 > 0):
+        return True
+    ratio = (small.cost - big.cost) / absorbed / s2
+    dof = max(2 * n - big.trace_pr, 1.0)
+    return bool(ratio > f_dist.ppf(1.0 - SIGNIFICANCE, extra, dof))
+
+
 def fit_ringdown(
     time_s: object,
     envelope: object,
@@ -168,14 +271,16 @@ def fit_ringdown(
     filter_order: int | None = None,
     residual: bool = True,
     noise_sigma: float | None = None,
+    chirp: bool | None = None,
 ) -> FitResult:
     """Q from a ring-down's complex envelope X + iY (time from the drive cut), demodulated at demod_hz.
 
-    `time_constant_s`, `filter_order`: the lock-in output filter; its transient is dropped and a filter
-    too slow for the decay is flagged. `residual`: fit the constant the envelope decays toward (an SR830's
-    4 mV floor); pass False only when the drive is truly off (SR86x at 0 V, a gated generator): the
-    constant costs precision, ≈ 2× in σ_Q on a 3τ record, 1.25× on 5τ. `noise_sigma`: noise per
-    quadrature if known, for χ²_red.
+    `time_constant_s`, `filter_order`: the lock-in output filter; its transient is dropped (and its
+    remaining terms fitted where significant) and a filter too slow for the decay is flagged. `residual`:
+    fit the constant the envelope decays toward (an SR830's 4 mV floor); pass False only when the drive
+    is truly off (SR86x at 0 V, a gated generator): the constant costs precision, ≈ 2× in σ_Q on a 3τ
+    record, 1.25× on 5τ. `noise_sigma`: noise per quadrature if known, for χ²_red. `chirp`: fit f0
+    moving linearly during the record (True), never (False), or where significant (None).
     """
     if not (demod_hz is not None and math.isfinite(demod_hz) and demod_hz > 0):
         raise FitError(f"demod_hz must be a positive frequency, got {demod_hz}")
@@ -192,46 +297,50 @@ def fit_ringdown(
         raise FitError("the envelope is flat after the lock-in transient: nothing decays")
     t0, span = float(t[0]), float(t[-1] - t[0])
     v = (t - t0) / span
+    n = v.size
     transient = filter_transient_rows(t, time_constant_s, filter_order) if drop else None
-    basis = _basis(v, transient, constant=residual)
-    cands = _start(v, z)
+    n_terms = 0 if transient is None else transient.shape[0]
+    white = np.ones(1)
 
-    def inside(theta: np.ndarray) -> bool:
-        return bool(-50.0 < theta[0] < 5000.0)
+    def fit(n_transient: int, with_chirp: bool, starts: list[np.ndarray], rho: np.ndarray) -> _Model:
+        return _fit_model(v, z, transient, n_transient, residual, with_chirp, starts, rho)
 
-    if v.size <= MULTISTART_SAMPLES:  # cheap: start from the best of the closed-form estimates
-        sol = varpro.solve(z, basis, min(cands, key=lambda th: varpro.cost_at(z, basis, th)), bounds=inside)
-    else:  # long records: the first estimate, the others only if it fails
-        sol = varpro.solve(z, basis, cands[0], bounds=inside)
-        if not (sol.converged and sol.theta[0] > 0):
-            for th in cands[1:]:
-                other = varpro.solve(z, basis, th, bounds=inside)
-                if other.cost < sol.cost:
-                    sol = other
+    full = fit(n_terms, bool(chirp), _start(v, z), white)
+    # Lock-in samples taken faster than the filter forgets are correlated: each carries less than one
+    # sample's information. Applied when the residuals show the filter's correlation (noise added after
+    # the filter, as in some synthetic data, does not).
+    dt_s = float(np.median(np.diff(t)))
+    g, rho1 = checks.filtered_noise_correlation(dt_s, time_constant_s, filter_order)
+    if checks.neighbour_correlation(full.sol.residual) > 0.5 * rho1 and rho1 > 0:
+        rho = checks.filtered_noise_autocorrelation(dt_s, time_constant_s, filter_order)
+        full = _with_noise(full, rho)
+    else:
+        g, rho1, rho = 1.0, 0.0, white
+    model = full
+    if chirp is None:  # the chirp where it lowers the cost beyond the noise
+        chirped = fit(n_terms, True, [full.sol.theta], rho)
+        if chirped.sol.theta[0] > 0 and _significant(full, chirped, n):
+            model = full = chirped
+    for kept in range(n_terms):  # the fewest filter terms (slowest first) the data need
+        smaller = fit(kept, model.chirp, [model.sol.theta], rho)
+        if smaller.sol.theta[0] > 0 and not _significant(smaller, full, n):
+            model = smaller
+            break
+    sol = model.sol
     k, w = float(sol.theta[0]), float(sol.theta[1])
     if not k > 0:
         raise FitError("the envelope does not decay (it grows or stays level): not a ring-down")
-    rows, drows = basis(sol.theta)
     a = sol.coef[0]
-    n_lin = rows.shape[0]
-    jac = np.empty((2 * n_lin + 2, v.size), dtype=complex)
-    jac[: 2 * n_lin] = varpro.complex_rows(rows)
-    jac[2 * n_lin :] = a * drows[:, 0]
-    cov, s2 = varpro.covariance(jac, sol.cost, v.size)
-    # Lock-in samples taken faster than the filter forgets are correlated: each carries less than one
-    # sample's information, so the white-noise covariance is inflated by g, and the noise level read from
-    # successive differences is corrected for the neighbours' correlation. Applied when the residuals show
-    # the filter's correlation (noise added after the filter, as in some synthetic data, does not).
-    g, rho1 = checks.filtered_noise_correlation(float(np.median(np.diff(t))), time_constant_s, filter_order)
-    if not checks.neighbour_correlation(sol.residual) > 0.5 * rho1:
-        g, rho1 = 1.0, 0.0
-    cov = cov[2 * n_lin :, 2 * n_lin :] * g
+    n_lin = model.n_lin
+    s2 = model.s2(n)
+    cov = model.covariance(n)[2 * n_lin :, 2 * n_lin :]
     tau = span / k
-    detuning = w / (2 * math.pi * span)
+    detuning = w / (2 * math.pi * span)  # at the start of the fitted record
     f0 = float(demod_hz) + detuning
     q = math.pi * f0 * tau
     # ln Q = ln π + ln f0 + ln span − ln k
-    grad = np.array([-1.0 / k, 1.0 / (2 * math.pi * span * f0)])
+    grad = np.zeros(cov.shape[0])
+    grad[0], grad[1] = -1.0 / k, 1.0 / (2 * math.pi * span * f0)
     var_lnq = float(grad @ cov @ grad)
     q_sigma = q * math.sqrt(max(var_lnq, 0.0))
     f0_sigma = math.sqrt(max(cov[1, 1], 0.0)) / (2 * math.pi * span)
@@ -243,13 +352,18 @@ def fit_ringdown(
     chi2 = checks.reduced_chi2(s2, sigma_n)
     a0 = abs(a)
     snr = a0 / sigma_n if sigma_n > 0 else math.inf
-    # The decay must stand out of a constant: Δχ² against z = c alone, for the 4 extra parameters.
+    # The decay must stand out of a constant: Δχ² against z = c alone, for the 4 extra parameters, in
+    # units of what noise would give (correlated samples absorb tr(P R)/p each).
     resid_const = z - z.mean()
-    delta = (float(np.vdot(resid_const, resid_const).real) - sol.cost) / s2 if s2 > 0 else math.inf
+    per_param = model.trace_pr / model.jac.shape[0]
+    delta = (float(np.vdot(resid_const, resid_const).real) - sol.cost) / (s2 * per_param) if s2 > 0 else math.inf
     if not delta > 25.0:
         raise FitError(
             f"no decay found: an exponential explains the envelope no better than a constant (Δχ² = {delta:.3g})"
         )
+    # Effective residual degrees of freedom (Satterthwaite): the residual sum of squares of correlated
+    # noise spreads like χ² with (2n − tr PR)² / tr(R²) degrees of freedom, tr(R²) = 2n (1 + 2 Σ ρ_k²).
+    dof_eff = (2 * n - model.trace_pr) ** 2 / (2 * n * (1 + 2 * float(np.sum(rho[1:] ** 2))))
     flags = []
     if time_constant_s and time_constant_s > tau / 10:
         flags.append(TIME_CONSTANT_TOO_LONG)
@@ -257,8 +371,10 @@ def fit_ringdown(
         flags.append(SHORT_RECORD)
     if not (snr >= 3.0) or not (q_sigma <= LOW_SNR_REL_SIGMA * q):
         flags.append(LOW_SNR)
-    if not sol.converged or checks.poor_fit(chi2, int((2 * v.size - jac.shape[0]) / g)):
+    if not sol.converged or checks.poor_fit(chi2, int(dof_eff)):
         flags.append(POOR_FIT)
+    chirp_hz_per_s = float(sol.theta[2]) / (math.pi * span * span) if model.chirp else 0.0
+    chirp_sigma = math.sqrt(max(cov[2, 2], 0.0)) / (math.pi * span * span) if model.chirp else math.nan
     return FitResult(
         method="ringdown",
         f0_hz=f0,
@@ -266,7 +382,7 @@ def fit_ringdown(
         q=q,
         q_sigma=q_sigma,
         chi2_red=chi2,
-        n=int(v.size),
+        n=int(n),
         flags=tuple(flags),
         extra={
             "tau_s": tau,
@@ -282,6 +398,11 @@ def fit_ringdown(
             "record_s": span,
             "noise_sigma": sigma_n,
             "noise_correlation": g,
+            "effective_samples": n / g,
+            "dof_effective": dof_eff,
+            "filter_terms": float(model.n_transient),
+            "chirp_hz_per_s": chirp_hz_per_s,
+            "chirp_sigma_hz_per_s": chirp_sigma,
             "snr": snr,
             "iterations": float(sol.iterations),
         },

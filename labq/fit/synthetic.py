@@ -82,6 +82,47 @@ def sweep(
     return f, clean[None, :] + circular_noise(rng, (trials, points), truth.sigma), truth
 
 
+def sweep_order(points: int, order: str) -> np.ndarray:
+    """The grid indices in the order they are read: `up` (0..n−1), or `updown` (the even indices up, then
+    the odd ones down: two interleaved passes, as `labq.runner.measurement.measure_sweep` steps)."""
+    idx = np.arange(points)
+    if order == "up":
+        return idx
+    if order == "updown":
+        return np.r_[idx[0::2], idx[1::2][::-1]]
+    raise ValueError(f"order must be 'up' or 'updown', not {order!r}")
+
+
+def drifting_sweep(
+    *,
+    q: float,
+    snr: float,
+    points: int,
+    span_linewidths: float,
+    drift_linewidths: float,
+    order: str = "updown",
+    dwell_s: float = 1.0,
+    trials: int = 1,
+    f0_hz: float = 4000.0,
+    rng: np.random.Generator | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, SweepTruth]:
+    """A stepped sweep (each point read settled, `dwell_s` apart) while f0 moves linearly by
+    `drift_linewidths`·Γ from the first read to the last; truth.f0_hz is the centre at the mid time.
+
+    Returns (frequency_hz (n,) in read order, time_s (n,), response (trials, n), truth)."""
+    rng = rng or np.random.default_rng()
+    gamma = f0_hz / q
+    grid = f0_hz + np.linspace(-span_linewidths, span_linewidths, points) * gamma
+    f = grid[sweep_order(points, order)]
+    t = np.arange(points) * dwell_s
+    rate = drift_linewidths * gamma / max(t[-1], 1e-300)
+    centre = f0_hz + rate * (t - 0.5 * t[-1])
+    a = 1.0 * np.exp(0.3j)
+    truth = SweepTruth(f0_hz, q, complex(a), 0j, 0.0, abs(a) / snr)
+    clean = a / (1 + 2j * (f - centre) / gamma)
+    return f, t, clean[None, :] + circular_noise(rng, (trials, points), truth.sigma), truth
+
+
 def lorentzian_crlb_q(frequency_hz: np.ndarray, truth: SweepTruth) -> float:
     """σ_Q bound for the 8-parameter complex Lorentzian at the truth (white noise σ per quadrature)."""
     f = np.asarray(frequency_hz, dtype=float)

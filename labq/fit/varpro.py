@@ -1,4 +1,4 @@
-"""Variable projection for complex models that are linear in all but two real parameters.
+"""Variable projection for complex models that are linear in all but a few real parameters.
 
 The model is y ≈ Φ(θ) c: the columns of Φ depend on the nonlinear θ (f0 and width, or decay rate and
 detuning), the complex coefficients c (amplitude, background) enter linearly. For each θ the best c is a
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# basis(θ) -> (Φ as rows (k, n): one row per basis function, dΦ (2, m, n): ∂/∂θ_j of the first m rows,
+# basis(θ) -> (Φ as rows (k, n): one row per basis function, dΦ (p, m, n): ∂/∂θ_j of the first m rows,
 # the only ones that depend on θ); complex. Rows, not columns: skinny complex products are fastest as
 # contiguous dot products.
 Basis = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
@@ -100,7 +100,7 @@ def solve(
     rtol: float = 1e-10,
     bounds: Callable[[np.ndarray], bool] | None = None,
 ) -> Projection:
-    """Levenberg–Marquardt on the two nonlinear parameters of a separable complex least squares.
+    """Levenberg–Marquardt on the (two or three) nonlinear parameters of a separable complex least squares.
 
     `bounds(θ)` may reject a trial step (returns False) to keep θ in its valid domain.
     """
@@ -112,11 +112,11 @@ def solve(
     it = 0
     for it in range(1, max_iter + 1):  # noqa: B007 - the count is reported
         m = drows.shape[1]
-        # (2, n): ∂(Φc)/∂θ_j at fixed c
+        # (p, n): ∂(Φc)/∂θ_j at fixed c
         d = coef[0] * drows[:, 0] if m == 1 else np.tensordot(coef[:m], drows, axes=([0], [1]))
-        proj = ginv @ gram(rows, d)  # (k, 2)
+        proj = ginv @ gram(rows, d)  # (k, p)
         jac = np.empty_like(d)  # Kaufman: −P⊥ ∂Φ c, the residual's Jacobian
-        for j in range(2):
+        for j in range(d.shape[0]):
             jac[j] = combine(proj[:, j], rows)
         jac -= d
         a = gram(jac).real

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from labq.errors import LimitError
 from labq.fit import FitError, FitResult, fit_bandwidth, fit_lorentzian, fit_phase, fit_ringdown
 from labq.protocol import Measure, Search
 from labq.roles import FrequencyResponse, ResonanceProbe, Ringdown
@@ -136,7 +137,7 @@ def measure_sweep(probe: ResonanceProbe, estimate: Estimate, measure: Measure, m
     for attempt in range(2):
         start, stop = sweep_grid(estimate, span_lw)
         settle_s, integration_s = sweep_timing(estimate, measure)
-        trace = probe.frequency_response(start, stop, points, settle_s=settle_s, integration_s=integration_s)
+        trace = paired_sweep(probe, start, stop, points, settle_s=settle_s, integration_s=integration_s)
         fits = sweep_fits(trace, settle_s, method)
         out.frequency_response, out.fits = trace, fits
         primary = fits[0] if fits else None
@@ -149,6 +150,34 @@ def measure_sweep(probe: ResonanceProbe, estimate: Estimate, measure: Measure, m
             continue
         break
     return out
+
+
+def paired_sweep(
+    probe: ResonanceProbe, start_hz: float, stop_hz: float, points: int, *, settle_s: float, integration_s: float
+) -> FrequencyResponse:
+    """The grid of `points` read in two interleaved passes, the even points up and the odd ones down, so
+    that read time is not frequency order and a drift of f0 shows apart from the width (a one-way sweep
+    turns a drift of δ linewidths into a width error of ≈ δ/span; docs/fitting.md#drift). The same
+    points, waits and lab time as one pass. An instrument that sweeps only upward (a network analyser)
+    reads the second pass upward too, which still separates the drift. Fewer than 8 points: one pass."""
+    if points < 8:
+        return probe.frequency_response(start_hz, stop_hz, points, settle_s=settle_s, integration_s=integration_s)
+    step = (stop_hz - start_hz) / (points - 1)
+    n_up, n_down = (points + 1) // 2, points // 2
+    up = probe.frequency_response(start_hz, stop_hz, n_up, settle_s=settle_s, integration_s=integration_s)
+    odd_lo, odd_hi = start_hz + step, start_hz + step * (2 * n_down - 1)
+    try:
+        down = probe.frequency_response(odd_hi, odd_lo, n_down, settle_s=settle_s, integration_s=integration_s)
+    except LimitError:  # sweeps upward only
+        down = probe.frequency_response(odd_lo, odd_hi, n_down, settle_s=settle_s, integration_s=integration_s)
+    settings = dict(up.settings)
+    settings["passes"] = ["up", "down" if down.frequency_hz[0] > down.frequency_hz[-1] else "up"]
+    return FrequencyResponse(
+        np.concatenate([np.asarray(up.frequency_hz), np.asarray(down.frequency_hz)]),
+        np.concatenate([np.asarray(up.response), np.asarray(down.response)]),
+        np.concatenate([np.asarray(up.time_s), np.asarray(down.time_s)]),
+        settings,
+    )
 
 
 FILTER_SETTLE_TIME_CONSTANTS = 15.0  # a 24 dB/oct filter is within 2e-4 of a step after 15 time constants
@@ -165,9 +194,9 @@ def sweep_timing(estimate: Estimate, measure: Measure) -> tuple[float, float]:
 
 def sweep_fits(trace: FrequencyResponse, settle_s: float, method: str) -> list[FitResult]:
     """Every estimator that applies to a stepped sweep; the one the method asks for first."""
-    f, z = trace.frequency_hz, trace.response
+    f, z, t = trace.frequency_hz, trace.response, trace.time_s
     candidates = [
-        ("lorentzian", lambda: fit_lorentzian(f, z, settle_s=settle_s)),
+        ("lorentzian", lambda: fit_lorentzian(f, z, settle_s=settle_s, time_s=t)),
         ("phase", lambda: fit_phase(f, z, settle_s=settle_s)),
         ("bandwidth", lambda: fit_bandwidth(f, z, settle_s=settle_s)),
     ]

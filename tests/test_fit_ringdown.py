@@ -146,3 +146,42 @@ def test_sigma_is_honest_for_lockin_filtered_noise(order):
     assert np.median([r.chi2_red for r in results]) == pytest.approx(1.0, abs=0.35)
     assert sum("poor_fit" in r.flags for r in results) <= 10
     assert abs(np.median(q) / truth.q - 1) < 0.003
+
+
+def _lockin_fits(trials, seed, **kwargs):
+    case = dict(q=1e5, snr=1000, samples=1500, record_taus=3.0, time_constant_taus=1 / 30, filter_order=4)
+    case.update(kwargs)
+    t, zs, truth = syn.ringdown(
+        **case, residual_fraction=0.01, trials=trials, rng=np.random.default_rng(seed), filtered_noise=True
+    )
+    return t, zs, truth
+
+
+def test_a_chirp_is_fitted_where_the_device_drifts():
+    """f0 moving 0.5 Γ during a 3τ record biases a fit without the chirp by +16 %; the significance test
+    adds the chirp term and Q and f0 (at the cut) come back within their σ."""
+    t, zs, truth = _lockin_fits(60, 11, chirp_linewidths=0.5)
+    opts = dict(time_constant_s=truth.time_constant_s, filter_order=4)
+    blind = [fit_ringdown(t, z, truth.demod_hz, chirp=False, **opts) for z in zs[:10]]
+    assert np.median([r.q for r in blind]) / truth.q - 1 > 0.05
+    fits = [fit_ringdown(t, z, truth.demod_hz, **opts) for z in zs]
+    q = np.array([r.q for r in fits])
+    sigma = np.array([r.q_sigma for r in fits])
+    assert all(math.isfinite(r.extra["chirp_sigma_hz_per_s"]) for r in fits)
+    assert abs(np.median(q) / truth.q - 1) < 0.003
+    assert 0.5 <= np.mean(np.abs(q - truth.q) <= sigma) <= 0.85
+    rate = 0.5 * truth.f0_hz / truth.q / (3.0 * truth.tau_s)
+    assert np.median([r.extra["chirp_hz_per_s"] for r in fits]) == pytest.approx(rate, rel=0.1)
+    assert np.median([abs(r.f0_hz - truth.f0_hz) / r.f0_sigma_hz for r in fits]) < 1.0
+
+
+@pytest.mark.parametrize("order", [1, 4])
+def test_chi2_counts_the_correlated_samples_and_filter_terms_only_where_significant(order):
+    """Residual dof 2n − tr(P R) (R the filter's noise correlation): χ²_red ≈ 1, not 0.72 (4 poles at 8
+    samples per time constant); the filter's leftover transient, under the noise at SNR 300, is dropped
+    by the F-test instead of inflating σ."""
+    t, zs, truth = _lockin_fits(60, 12 + order, snr=300, filter_order=order, record_taus=5.0)
+    fits = [fit_ringdown(t, z, truth.demod_hz, time_constant_s=truth.time_constant_s, filter_order=order) for z in zs]
+    assert np.median([r.chi2_red for r in fits]) == pytest.approx(1.0, abs=0.1)
+    assert np.mean([r.extra["filter_terms"] == 0 for r in fits]) >= 0.85
+    assert np.median([r.extra["effective_samples"] for r in fits]) < 0.2 * fits[0].n

@@ -327,7 +327,7 @@ def fit_ringdown(
             model = smaller
             break
     sol = model.sol
-    k, w = float(sol.theta[0]), float(sol.theta[1])
+    k = float(sol.theta[0])
     if not k > 0:
         raise FitError("the envelope does not decay (it grows or stays level): not a ring-down")
     a = sol.coef[0]
@@ -335,15 +335,21 @@ def fit_ringdown(
     s2 = model.s2(n)
     cov = model.covariance(n)[2 * n_lin :, 2 * n_lin :]
     tau = span / k
-    detuning = w / (2 * math.pi * span)  # at the start of the fitted record
+    # The detuning at the drive cut (t = 0): the phase is w·v + β·v² from the first kept sample, so the
+    # angular rate is w + 2βv, at v = −t0/span for the cut.
+    dw = np.zeros(cov.shape[0])
+    dw[1] = 1.0
+    if model.chirp:
+        dw[2] = -2.0 * t0 / span
+    detuning = float(dw[1:] @ sol.theta[1:]) / (2 * math.pi * span)
     f0 = float(demod_hz) + detuning
     q = math.pi * f0 * tau
     # ln Q = ln π + ln f0 + ln span − ln k
-    grad = np.zeros(cov.shape[0])
-    grad[0], grad[1] = -1.0 / k, 1.0 / (2 * math.pi * span * f0)
+    grad = dw / (2 * math.pi * span * f0)
+    grad[0] = -1.0 / k
     var_lnq = float(grad @ cov @ grad)
     q_sigma = q * math.sqrt(max(var_lnq, 0.0))
-    f0_sigma = math.sqrt(max(cov[1, 1], 0.0)) / (2 * math.pi * span)
+    f0_sigma = math.sqrt(max(float(dw @ cov @ dw), 0.0)) / (2 * math.pi * span)
     sigma_n = (
         float(noise_sigma)
         if noise_sigma

@@ -213,8 +213,13 @@ def ringdown(
     f0_hz: float = 4000.0,
     rng: np.random.Generator | None = None,
     filtered_noise: bool = False,
+    chirp_linewidths: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, RingdownTruth]:
     """`trials` noisy complex envelopes over record_taus·τ, demodulated at f0 − detuning.
+
+    `chirp_linewidths`: f0 moves linearly by this many linewidths Γ over the record (a device whose
+    temperature moves), f0 being the value at the cut; the chirp's phase π·ḟ·t² is applied after the
+    filter (exact without one, and within ~T/τ of exact with a filter T ≪ τ).
 
     The detuning is `detuning_taus`/(2π τ) (radians per τ); the envelope decays toward a constant of
     modulus `residual_fraction`·|a|; `time_constant_taus`·τ is the lock-in filter (None: no filter).
@@ -231,6 +236,9 @@ def ringdown(
     t = np.linspace(0.0, record_taus * tau, samples)
     lam = 1.0 / tau - 2j * math.pi * detuning
     clean = _lockin_filtered(t, complex(a + c0), complex(c0), lam, tc, filter_order)
+    if chirp_linewidths:
+        rate = chirp_linewidths * (f0_hz / q) / (record_taus * tau)
+        clean = c0 + (clean - c0) * np.exp(1j * math.pi * rate * t * t)
     truth = RingdownTruth(f0_hz, q, demod, complex(a), complex(c0), abs(a) / snr, tc, filter_order)
     if filtered_noise and tc:
         noise = lockin_noise(rng, (trials, samples), truth.sigma, float(t[1] - t[0]), tc, int(filter_order or 1))

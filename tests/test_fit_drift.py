@@ -112,7 +112,7 @@ def test_a_sweep_during_a_chamber_ramp_is_flagged_on_the_simulated_lab():
         before = lab.truth()["duts"]["gyro1"]["modes"]["drive"]
         bench.chamber.set_setpoint_c(21.5)
         clock.sleep(200.0)
-        m = measure_point(probe, "sweep", Estimate(before["f0_hz"], before["q"]), Measure())
+        m = measure_point(probe, "sweep", Estimate(before["f0_hz"], before["q"], 100.0), Measure())
         after = lab.truth()["duts"]["gyro1"]["modes"]["drive"]
         moved = abs(after["f0_hz"] - before["f0_hz"]) / (after["f0_hz"] / after["q"])
         assert moved > 0.4
@@ -121,5 +121,36 @@ def test_a_sweep_during_a_chamber_ramp_is_flagged_on_the_simulated_lab():
         q_true = 0.5 * (before["q"] + after["q"])
         assert "drift_bias" in r.flags or abs(r.q - q_true) < r.q_sigma
         assert math.isfinite(r.extra["drift_hz_per_s"])
+        assert r.extra["q_sigma_drift"] > 0  # Q moved with the temperature while it was read
     finally:
         bench.close()
+
+
+def test_sigma_includes_q_changing_while_f0_drifts():
+    from labq.results import FitResult
+    from labq.runner.measurement import drift_during
+
+    fit = FitResult("lorentzian", 4000.0, 1e-4, 2e4, 2.0, 1.0, 31, (), {"drift_hz_per_s": -2e-4})
+    # f0 moves 0.1 Hz (25 ppm) in 500 s; Q follows it 100 times as steeply: 0.25 % over the sweep
+    wider = drift_during(fit, 500.0, 100.0)
+    spread = 2e4 * 100.0 * 2e-4 * 500.0 / 4000.0 / math.sqrt(12.0)
+    assert wider.extra["q_sigma_drift"] == pytest.approx(spread)
+    assert wider.q_sigma == pytest.approx(math.hypot(2.0, spread))
+    assert wider.q == fit.q
+    assert drift_during(fit, 500.0, 0.0) is fit  # the sensitivity unknown: σ as fitted
+    still = FitResult("ringdown", 4000.0, 1e-4, 2e4, 2.0, 1.0, 31, (), {"chirp_hz_per_s": 0.0})
+    assert drift_during(still, 30.0, 100.0) is still
+
+
+def test_the_tracker_knows_how_q_follows_f0():
+    from labq.model import load_device
+    from labq.runner.tracking import Tracker, Wiring
+
+    tracker = Tracker({"g": Wiring(load_device("data/devices/mcvg_2018.toml"), "sealed", 26.0, "lockin1")})
+    estimate = tracker.model_estimate("g", "drive", 20.0, 1e5)
+    # the paper's gyroscope: f0 falls and Q (thermoelastic/gas) falls with temperature: same sign, steep
+    assert 10.0 < estimate.q_per_f0 < 1000.0
+    tracker.update("g", "drive", 4001.0, 2.1e4, 20.0, 1e5)
+    assert tracker.predict("g", "drive", 21.0, 1e5).q_per_f0 == pytest.approx(
+        tracker.q_per_f0("g", "drive", 21.0, 1e5)
+    )

@@ -8,7 +8,7 @@ amplitude decay time τ = Q/(π f0), spans with the linewidth Γ = f0/Q (docs/me
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -27,6 +27,7 @@ class Estimate:
 
     f0_hz: float
     q: float
+    q_per_f0: float = 0.0  # d ln Q / d ln f0 along temperature (the model's), 0 if unknown
 
     @property
     def tau_s(self) -> float:
@@ -114,7 +115,7 @@ def measure_ringdown(probe: ResonanceProbe, estimate: Estimate, measure: Measure
         detuning = abs(fit.f0_hz - estimate.f0_hz)
         # Driven more than a linewidth off resonance: too little amplitude. Drive again at the fitted f0.
         if attempt == 0 and math.isfinite(fit.q) and fit.q > 0 and detuning > fit.f0_hz / fit.q:
-            estimate = Estimate(fit.f0_hz, fit.q)
+            estimate = replace(estimate, f0_hz=fit.f0_hz, q=fit.q)
             continue
         break
     return out
@@ -146,7 +147,7 @@ def measure_sweep(probe: ResonanceProbe, estimate: Estimate, measure: Measure, m
             break
         off_centre = abs(primary.f0_hz - estimate.f0_hz) > (stop - start) / 6
         if attempt == 0 and math.isfinite(primary.q) and primary.q > 0 and off_centre:
-            estimate = Estimate(primary.f0_hz, primary.q)
+            estimate = replace(estimate, f0_hz=primary.f0_hz, q=primary.q)
             continue
         break
     return out
@@ -211,8 +212,44 @@ def sweep_fits(trace: FrequencyResponse, settle_s: float, method: str) -> list[F
     return fits
 
 
+def drift_during(fit: FitResult, duration_s: float, q_per_f0: float) -> FitResult:
+    """The fit with σ_Q widened by what the drift during the measurement contributes.
+
+    The fits correct Q for f0 moving linearly (the sweep's drift, the ring-down's chirp) and their σ
+    include that; but if the temperature moves, Q itself changes during the measurement, by ΔQ/Q =
+    q_per_f0 · Δf0/f0 with Δf0 the fitted drift over the measurement. The point stands for the mean;
+    the spread is added as ΔQ/√12 (a uniform ramp's standard deviation), `extra["q_sigma_drift"]`."""
+    rate = fit.extra.get("drift_hz_per_s", fit.extra.get("chirp_hz_per_s", 0.0))
+    if not (q_per_f0 and rate and math.isfinite(rate) and duration_s > 0 and fit.f0_hz > 0):
+        return fit
+    spread = abs(fit.q * q_per_f0 * rate * duration_s / fit.f0_hz) / math.sqrt(12.0)
+    return replace(fit, q_sigma=math.hypot(fit.q_sigma, spread), extra={**fit.extra, "q_sigma_drift": spread})
+
+
+def _with_drift(m: Measurement, q_per_f0: float) -> Measurement:
+    """Every fit of the measurement with the drift's contribution to σ (`drift_during`)."""
+    if not q_per_f0:
+        return m
+    fits = []
+    for fit in m.fits:
+        if fit.method == "ringdown" and m.ringdown is not None:
+            duration = float(fit.extra.get("record_s", 0.0))
+        elif m.frequency_response is not None and len(m.frequency_response.time_s) > 1:
+            duration = float(np.ptp(np.asarray(m.frequency_response.time_s, dtype=float)))
+        else:
+            duration = 0.0
+        fits.append(drift_during(fit, duration, q_per_f0))
+    m.fits = fits
+    return m
+
+
 def measure_point(probe: ResonanceProbe, method: str, estimate: Estimate, measure: Measure) -> Measurement:
-    """Dispatch on the chosen method (`ringdown`, `sweep`, `bandwidth`, `both`)."""
+    """Dispatch on the chosen method (`ringdown`, `sweep`, `bandwidth`, `both`); σ_Q includes the drift
+    during the measurement where the estimate knows how Q follows f0 (`drift_during`)."""
+    return _with_drift(_measure(probe, method, estimate, measure), estimate.q_per_f0)
+
+
+def _measure(probe: ResonanceProbe, method: str, estimate: Estimate, measure: Measure) -> Measurement:
     if method == "ringdown":
         return measure_ringdown(probe, estimate, measure)
     if method in ("sweep", "bandwidth"):
@@ -221,7 +258,7 @@ def measure_point(probe: ResonanceProbe, method: str, estimate: Estimate, measur
         ring = measure_ringdown(probe, estimate, measure)
         first = ring.primary
         if first is not None and math.isfinite(first.q) and first.q > 0:
-            estimate = Estimate(first.f0_hz, first.q)
+            estimate = replace(estimate, f0_hz=first.f0_hz, q=first.q)
         sweep = measure_sweep(probe, estimate, measure, "sweep")
         return Measurement(
             "both",

@@ -5,9 +5,9 @@
 (1) Stepped sweeps (Q 1e5, SNR 300, 31 points over ±3 Γ) with f0 drifting 0, 0.5 and 1 linewidth from the
     first read to the last: one pass upward against the interleaved up/down pair that
     `labq.runner.measurement.measure_sweep` reads, both fitted with the read times.
-(2) Ring-downs through a lock-in (noise behind the filter, 8 samples per time constant τ/30, 5τ record,
+(2) Ring-downs through a lock-in (noise behind the filter, 10 samples per time constant τ/30, 5τ record,
     SNR 300 and 1e4) for 1, 2 and 4 poles: χ²_red with the residual dof 2n − tr(P R), and how often the
-    filter's leftover terms were kept by the F-test.
+    filter's leftover terms were fitted (where leaving them out would bias Q).
 (3) Ring-downs (4 poles, 3τ, SNR 1000) with f0 moving 0, 0.5 and 2 linewidths during the record, without
     the chirp term and with it where significant.
 
@@ -58,7 +58,7 @@ def sweeps(trials: int, seed: int) -> None:
 
 
 def lockin(trials: int, seed: int) -> None:
-    print("(2) ring-down through the lock-in filter, τ_LI = τ/30, 8 samples per τ_LI, 5τ, Q 4e4")
+    print("(2) ring-down through the lock-in filter, τ_LI = τ/30, 10 samples per τ_LI, 5τ, Q 4e4")
     for order in (1, 2, 4):
         for snr in (300.0, 1e4):
             rng = np.random.default_rng([seed, order, int(snr)])

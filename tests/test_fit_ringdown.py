@@ -178,10 +178,20 @@ def test_a_chirp_is_fitted_where_the_device_drifts():
 @pytest.mark.parametrize("order", [1, 4])
 def test_chi2_counts_the_correlated_samples_and_filter_terms_only_where_significant(order):
     """Residual dof 2n − tr(P R) (R the filter's noise correlation): χ²_red ≈ 1, not 0.72 (4 poles at 8
-    samples per time constant); the filter's leftover transient, under the noise at SNR 300, is dropped
-    by the F-test instead of inflating σ."""
+    samples per time constant); the filter's leftover transient, which at SNR 300 would shift Q by under
+    0.25 σ, is left out instead of inflating σ."""
     t, zs, truth = _lockin_fits(60, 12 + order, snr=300, filter_order=order, record_taus=5.0)
     fits = [fit_ringdown(t, z, truth.demod_hz, time_constant_s=truth.time_constant_s, filter_order=order) for z in zs]
     assert np.median([r.chi2_red for r in fits]) == pytest.approx(1.0, abs=0.1)
     assert np.mean([r.extra["filter_terms"] == 0 for r in fits]) >= 0.85
     assert np.median([r.extra["effective_samples"] for r in fits]) < 0.2 * fits[0].n
+
+
+def test_filter_terms_are_fitted_where_leaving_them_out_would_bias_q():
+    """4 poles at SNR 1e4: the leftover transient matters, so its terms are fitted (σ honest); a test on
+    the data would drop them where the noise happens to hide them and σ would under-cover."""
+    t, zs, truth = _lockin_fits(40, 21, snr=1e4, filter_order=4, record_taus=5.0, q=4e4)
+    fits = [fit_ringdown(t, z, truth.demod_hz, time_constant_s=truth.time_constant_s, filter_order=4) for z in zs]
+    assert all(r.extra["filter_terms"] == 4 for r in fits)
+    q = np.array([r.q for r in fits])
+    assert abs(np.median(q) / truth.q - 1) < np.median([r.q_sigma for r in fits]) / truth.q

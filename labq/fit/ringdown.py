@@ -166,7 +166,7 @@ def start_estimate(time_s: object, envelope: object) -> dict[str, float]:
     }
 
 
-SIGNIFICANCE = 0.01  # false-alarm probability of the nested-model F-tests (filter terms, chirp)
+SIGNIFICANCE = 0.01  # false-alarm probability of the nested-model F-test for the chirp
 
 
 @dataclass(frozen=True)
@@ -246,6 +246,39 @@ def _with_noise(model: _Model, rho: np.ndarray) -> _Model:
     return replace(model, b=b, trace_pr=float(np.trace(model.a_inv @ b)))
 
 
+TRANSIENT_BIAS_SIGMA = 0.25  # fit the filter's terms when omitting them would bias Q by more σ than this
+
+
+def _transient_bias(
+    model: _Model, t: np.ndarray, t0: float, span: float, time_constant_s: float | None, order: int | None, n: int
+) -> float:
+    """|bias of ln Q| / σ(ln Q) that the lock-in filter's leftover transient would cause in `model` (fitted
+    without the filter's terms), predicted from the fit itself: the n-pole filter, settled on the driven
+    envelope c + a_cut before the cut, answers c + a_cut·e^{−λt} with G·a_cut·e^{−λt} (G = (1 − λT)^−n)
+    plus its own transient; that transient, projected on the model's Jacobian, is the bias. A prediction,
+    not a test on the data: a pretest would drop the terms exactly when the noise hides them and leave
+    σ too small there (docs/fitting.md#ring-down)."""
+    from labq.fit.synthetic import _lockin_filtered
+
+    if not time_constant_s:
+        return 0.0
+    k, w = float(model.sol.theta[0]), float(model.sol.theta[1])
+    lam = complex(k, -w) / span
+    gain = (1.0 - lam * time_constant_s) ** -int(order or 1)
+    a = complex(model.sol.coef[0])
+    c = complex(model.sol.coef[1]) if model.n_lin > 1 else 0j
+    a_cut = a * np.exp(lam * t0) / gain
+    steady = c + a * np.exp(-lam * (t - t0))
+    transient = _lockin_filtered(t, a_cut + c, c, lam, time_constant_s, order) - steady
+    shift = model.a_inv @ np.array([np.vdot(row, transient).real for row in model.jac])
+    cov = model.covariance(n)
+    i = 2 * model.n_lin
+    grad = np.zeros(model.jac.shape[0])
+    grad[i] = -1.0 / k  # ln Q = ln π f0 span − ln k; the detuning's share (Δf/f0) is nothing here
+    sigma = math.sqrt(max(float(grad @ cov @ grad), 0.0))
+    return abs(float(grad @ shift)) / sigma if sigma > 0 else math.inf
+
+
 def _significant(small: _Model, big: _Model, n: int) -> bool:
     """Nested-model F-test: does `big` lower the cost more than noise would (false alarm `SIGNIFICANCE`)?
     The expected drop under the null is σ²·(tr(P_big R) − tr(P_small R)), so correlated samples count
@@ -321,11 +354,12 @@ def fit_ringdown(
         chirped = fit(n_terms, True, [full.sol.theta], rho)
         if chirped.sol.theta[0] > 0 and _significant(full, chirped, n):
             model = full = chirped
-    for kept in range(n_terms):  # the fewest filter terms (slowest first) the data need
-        smaller = fit(kept, model.chirp, [model.sol.theta], rho)
-        if smaller.sol.theta[0] > 0 and not _significant(smaller, full, n):
-            model = smaller
-            break
+    if n_terms:  # the filter's terms only where leaving them out would bias Q (predicted, not tested)
+        bare = fit(0, model.chirp, [model.sol.theta], rho)
+        if bare.sol.theta[0] > 0 and _transient_bias(bare, t, t0, span, time_constant_s, filter_order, n) < (
+            TRANSIENT_BIAS_SIGMA
+        ):
+            model = bare
     sol = model.sol
     k = float(sol.theta[0])
     if not k > 0:

@@ -8,10 +8,11 @@ amplitude decay time τ = Q/(π f0), spans with the linewidth Γ = f0/Q (docs/me
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from labq.errors import LimitError
 from labq.fit import FitError, FitResult, fit_bandwidth, fit_lorentzian, fit_phase, fit_ringdown
 from labq.protocol import Measure, Search
 from labq.roles import FrequencyResponse, ResonanceProbe, Ringdown
@@ -26,6 +27,7 @@ class Estimate:
 
     f0_hz: float
     q: float
+    q_per_f0: float = 0.0  # d ln Q / d ln f0 along temperature (the model's), 0 if unknown
 
     @property
     def tau_s(self) -> float:
@@ -113,7 +115,7 @@ def measure_ringdown(probe: ResonanceProbe, estimate: Estimate, measure: Measure
         detuning = abs(fit.f0_hz - estimate.f0_hz)
         # Driven more than a linewidth off resonance: too little amplitude. Drive again at the fitted f0.
         if attempt == 0 and math.isfinite(fit.q) and fit.q > 0 and detuning > fit.f0_hz / fit.q:
-            estimate = Estimate(fit.f0_hz, fit.q)
+            estimate = replace(estimate, f0_hz=fit.f0_hz, q=fit.q)
             continue
         break
     return out
@@ -136,7 +138,7 @@ def measure_sweep(probe: ResonanceProbe, estimate: Estimate, measure: Measure, m
     for attempt in range(2):
         start, stop = sweep_grid(estimate, span_lw)
         settle_s, integration_s = sweep_timing(estimate, measure)
-        trace = probe.frequency_response(start, stop, points, settle_s=settle_s, integration_s=integration_s)
+        trace = paired_sweep(probe, start, stop, points, settle_s=settle_s, integration_s=integration_s)
         fits = sweep_fits(trace, settle_s, method)
         out.frequency_response, out.fits = trace, fits
         primary = fits[0] if fits else None
@@ -145,10 +147,38 @@ def measure_sweep(probe: ResonanceProbe, estimate: Estimate, measure: Measure, m
             break
         off_centre = abs(primary.f0_hz - estimate.f0_hz) > (stop - start) / 6
         if attempt == 0 and math.isfinite(primary.q) and primary.q > 0 and off_centre:
-            estimate = Estimate(primary.f0_hz, primary.q)
+            estimate = replace(estimate, f0_hz=primary.f0_hz, q=primary.q)
             continue
         break
     return out
+
+
+def paired_sweep(
+    probe: ResonanceProbe, start_hz: float, stop_hz: float, points: int, *, settle_s: float, integration_s: float
+) -> FrequencyResponse:
+    """The grid of `points` read in two interleaved passes, the even points up and the odd ones down, so
+    that read time is not frequency order and a drift of f0 shows apart from the width (a one-way sweep
+    turns a drift of δ linewidths into a width error of ≈ δ/span; docs/fitting.md#drift). The same
+    points, waits and lab time as one pass. An instrument that sweeps only upward (a network analyser)
+    reads the second pass upward too, which still separates the drift. Fewer than 8 points: one pass."""
+    if points < 8:
+        return probe.frequency_response(start_hz, stop_hz, points, settle_s=settle_s, integration_s=integration_s)
+    step = (stop_hz - start_hz) / (points - 1)
+    n_up, n_down = (points + 1) // 2, points // 2
+    up = probe.frequency_response(start_hz, stop_hz, n_up, settle_s=settle_s, integration_s=integration_s)
+    odd_lo, odd_hi = start_hz + step, start_hz + step * (2 * n_down - 1)
+    try:
+        down = probe.frequency_response(odd_hi, odd_lo, n_down, settle_s=settle_s, integration_s=integration_s)
+    except LimitError:  # sweeps upward only
+        down = probe.frequency_response(odd_lo, odd_hi, n_down, settle_s=settle_s, integration_s=integration_s)
+    settings = dict(up.settings)
+    settings["passes"] = ["up", "down" if down.frequency_hz[0] > down.frequency_hz[-1] else "up"]
+    return FrequencyResponse(
+        np.concatenate([np.asarray(up.frequency_hz), np.asarray(down.frequency_hz)]),
+        np.concatenate([np.asarray(up.response), np.asarray(down.response)]),
+        np.concatenate([np.asarray(up.time_s), np.asarray(down.time_s)]),
+        settings,
+    )
 
 
 FILTER_SETTLE_TIME_CONSTANTS = 15.0  # a 24 dB/oct filter is within 2e-4 of a step after 15 time constants
@@ -165,9 +195,9 @@ def sweep_timing(estimate: Estimate, measure: Measure) -> tuple[float, float]:
 
 def sweep_fits(trace: FrequencyResponse, settle_s: float, method: str) -> list[FitResult]:
     """Every estimator that applies to a stepped sweep; the one the method asks for first."""
-    f, z = trace.frequency_hz, trace.response
+    f, z, t = trace.frequency_hz, trace.response, trace.time_s
     candidates = [
-        ("lorentzian", lambda: fit_lorentzian(f, z, settle_s=settle_s)),
+        ("lorentzian", lambda: fit_lorentzian(f, z, settle_s=settle_s, time_s=t)),
         ("phase", lambda: fit_phase(f, z, settle_s=settle_s)),
         ("bandwidth", lambda: fit_bandwidth(f, z, settle_s=settle_s)),
     ]
@@ -182,8 +212,44 @@ def sweep_fits(trace: FrequencyResponse, settle_s: float, method: str) -> list[F
     return fits
 
 
+def drift_during(fit: FitResult, duration_s: float, q_per_f0: float) -> FitResult:
+    """The fit with σ_Q widened by what the drift during the measurement contributes.
+
+    The fits correct Q for f0 moving linearly (the sweep's drift, the ring-down's chirp) and their σ
+    include that; but if the temperature moves, Q itself changes during the measurement, by ΔQ/Q =
+    q_per_f0 · Δf0/f0 with Δf0 the fitted drift over the measurement. The point stands for the mean;
+    the spread is added as ΔQ/√12 (a uniform ramp's standard deviation), `extra["q_sigma_drift"]`."""
+    rate = fit.extra.get("drift_hz_per_s", fit.extra.get("chirp_hz_per_s", 0.0))
+    if not (q_per_f0 and rate and math.isfinite(rate) and duration_s > 0 and fit.f0_hz > 0):
+        return fit
+    spread = abs(fit.q * q_per_f0 * rate * duration_s / fit.f0_hz) / math.sqrt(12.0)
+    return replace(fit, q_sigma=math.hypot(fit.q_sigma, spread), extra={**fit.extra, "q_sigma_drift": spread})
+
+
+def _with_drift(m: Measurement, q_per_f0: float) -> Measurement:
+    """Every fit of the measurement with the drift's contribution to σ (`drift_during`)."""
+    if not q_per_f0:
+        return m
+    fits = []
+    for fit in m.fits:
+        if fit.method == "ringdown" and m.ringdown is not None:
+            duration = float(fit.extra.get("record_s", 0.0))
+        elif m.frequency_response is not None and len(m.frequency_response.time_s) > 1:
+            duration = float(np.ptp(np.asarray(m.frequency_response.time_s, dtype=float)))
+        else:
+            duration = 0.0
+        fits.append(drift_during(fit, duration, q_per_f0))
+    m.fits = fits
+    return m
+
+
 def measure_point(probe: ResonanceProbe, method: str, estimate: Estimate, measure: Measure) -> Measurement:
-    """Dispatch on the chosen method (`ringdown`, `sweep`, `bandwidth`, `both`)."""
+    """Dispatch on the chosen method (`ringdown`, `sweep`, `bandwidth`, `both`); σ_Q includes the drift
+    during the measurement where the estimate knows how Q follows f0 (`drift_during`)."""
+    return _with_drift(_measure(probe, method, estimate, measure), estimate.q_per_f0)
+
+
+def _measure(probe: ResonanceProbe, method: str, estimate: Estimate, measure: Measure) -> Measurement:
     if method == "ringdown":
         return measure_ringdown(probe, estimate, measure)
     if method in ("sweep", "bandwidth"):
@@ -192,7 +258,7 @@ def measure_point(probe: ResonanceProbe, method: str, estimate: Estimate, measur
         ring = measure_ringdown(probe, estimate, measure)
         first = ring.primary
         if first is not None and math.isfinite(first.q) and first.q > 0:
-            estimate = Estimate(first.f0_hz, first.q)
+            estimate = replace(estimate, f0_hz=first.f0_hz, q=first.q)
         sweep = measure_sweep(probe, estimate, measure, "sweep")
         return Measurement(
             "both",

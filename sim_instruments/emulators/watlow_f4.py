@@ -1,10 +1,16 @@
 """Watlow F4 emulator: Modbus RTU (functions 03, 06, 16) over the simulated chamber.
 
 Framing: address, function, data, CRC-16/Modbus (low byte first). On a byte stream the frame length
-follows from the function code (03 and 06 requests are 8 bytes, 16 is 9 + byte count); a frame whose
-CRC fails gets no reply and the receiver resynchronises one byte later, as a slave that waits for the
-next silent gap would. A frame for another address is ignored; address 0 is a broadcast (executed, no
-reply). A partial frame followed by a silent gap (`frame_gap_s` of clock time) is dropped.
+follows from the function code (03 and 06 requests are 8 bytes, 16 is 9 + byte count, at most 264); a
+frame whose CRC fails gets no reply and the receiver resynchronises one byte later, as a slave that waits
+for the next silent gap would. Framing is linear in the bytes received: each byte is looked at once as a
+possible frame start, a CRC is computed only where a 03 / 06 / 16 frame could start (at most 264 bytes),
+and the buffer never holds more than one frame's worth (`MAX_ADU`, the Modbus RTU limit of 256 bytes, or
+a function 16 frame's 264): garbage costs time in proportion to its length and never re-scans what was
+already rejected. A frame with another function code is recognised only at the start of the input (after
+a silent gap, or in one write) and answered 01. A frame for another address is ignored; address 0 is a
+broadcast (executed, no reply). A partial frame followed by a silent gap (`frame_gap_s` of clock time) is
+dropped, whether the next byte or an idle poll (`feed(b"")`) sees the gap.
 Exceptions (standard Modbus; docs/instruments/watlow_f4.md#exceptions): 01 illegal function,
 02 illegal data address (no such register, or not writable), 03 illegal data value (count or value out
 of range), e.g. `01 86 03 02 61`. A block read or write is answered only if every register in it exists
@@ -46,6 +52,8 @@ from labq.sim_instruments.emulators.chamber import ControllerClock, apply_chambe
 
 ILLEGAL_FUNCTION, ILLEGAL_ADDRESS, ILLEGAL_VALUE = 1, 2, 3
 MAX_READ, MAX_WRITE = 125, 123  # registers per request (Modbus application protocol)
+MAX_ADU = 256  # bytes in a Modbus RTU frame (Modbus over serial line V1.02, §2.5.1.1)
+MAX_FRAME = 9 + 255  # the longest frame a 16's byte count can announce
 EVENT_1, EVENTS = 2000, 8  # event outputs 1-8 at 2000 + 10 (n - 1)
 CLOCK_REGISTERS = (1916, 1917, 1918, 1919, 1920, 1921)  # hour, minute, second, month, day, year
 INPUT_OFF = 4  # sensor type code of an input that is off
@@ -53,13 +61,24 @@ PROPBAND_K = 10.0  # the output power estimate: full power 10 K away from the wo
 FULL_POWER_SPAN_K = 150.0  # ... or to hold the air 150 K from ambient
 
 
-def crc16_modbus(data: bytes) -> bytes:
-    """CRC-16/Modbus (poly 0xA001 reflected, init 0xFFFF), low byte first as sent on the wire."""
-    crc = 0xFFFF
-    for byte in data:
-        crc ^= byte
+def _crc_table() -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        crc = byte
         for _ in range(8):
             crc = (crc >> 1) ^ 0xA001 if crc & 1 else crc >> 1
+        table.append(crc)
+    return tuple(table)
+
+
+_CRC_TABLE = _crc_table()
+
+
+def crc16_modbus(data: bytes | bytearray | memoryview) -> bytes:
+    """CRC-16/Modbus (poly 0xA001 reflected, init 0xFFFF), low byte first as sent on the wire."""
+    crc, table = 0xFFFF, _CRC_TABLE
+    for byte in data:
+        crc = (crc >> 8) ^ table[(crc ^ byte) & 0xFF]
     return struct.pack("<H", crc)
 
 
@@ -240,22 +259,33 @@ class WatlowF4Emulator(Emulator):
     # --- framing ----------------------------------------------------------------------------------
     def feed(self, data: bytes) -> bytes:
         now = self.clock.now()
-        if self._buffer and data and now - self._last_rx_s > self.frame_gap_s:
+        if self._buffer and now - self._last_rx_s > self.frame_gap_s:
             self._buffer.clear()  # a silent gap ended the partial frame: the next byte starts a new one
-        if data:
-            self._last_rx_s = now
+        if not data:
+            return b""
+        self._last_rx_s = now
         self._buffer += data
         out = bytearray()
-        while self._buffer:
-            length = _frame_length(self._buffer)
-            if length is None or len(self._buffer) < length:
-                break
-            frame = bytes(self._buffer[:length])
-            if crc16_modbus(frame[:-2]) != frame[-2:]:
-                del self._buffer[0]  # no reply; resynchronise on the next byte
+        buffer, start, size = self._buffer, 0, len(self._buffer)
+        if 4 <= size <= MAX_ADU and buffer[1] not in (3, 6, 16) and crc16_modbus(buffer[:-2]) == buffer[-2:]:
+            start = size  # another function, sent in one write: answered "illegal function"
+            out += self._frame(bytes(buffer))
+        while size - start >= 4:
+            length = _frame_length(buffer, start)
+            if length == 0:
+                start += 1  # no frame of a known function starts here: next byte
                 continue
-            del self._buffer[:length]
+            if length is None:
+                break  # a 16 frame whose byte count has not arrived yet
+            if size - start < length:
+                break  # the rest of a possible frame is still to come
+            frame = bytes(buffer[start : start + length])
+            if crc16_modbus(frame[:-2]) != frame[-2:]:
+                start += 1  # no reply; resynchronise on the next byte
+                continue
+            start += length
             out += self._frame(frame)
+        del buffer[:start]  # what is left is shorter than the longest frame (MAX_FRAME)
         return bytes(out)
 
     def reset_input(self) -> None:
@@ -295,15 +325,15 @@ class WatlowF4Emulator(Emulator):
         raise Refused(ILLEGAL_FUNCTION)
 
 
-def _frame_length(buffer: bytearray) -> int | None:
-    """The length of the request frame at the start of `buffer`, None until it can be told."""
-    if len(buffer) < 2:
-        return None
-    function = buffer[1]
+def _frame_length(buffer: bytearray, start: int) -> int | None:
+    """The length of a 03 / 06 / 16 request frame starting at `buffer[start]` (4 bytes or more are there):
+    0 where no such frame can start (another function code, or a 16 frame whose counts disagree), None
+    while a 16 frame's byte count is still to come."""
+    function = buffer[start + 1]
     if function in (3, 6):
         return 8
-    if function == 16:
-        return 9 + buffer[6] if len(buffer) >= 7 else None
-    # Another function: its length is unknown to this slave; take what arrived as one frame (the host
-    # sends one frame per write) so it is answered with "illegal function" or dropped on a bad CRC.
-    return len(buffer) if len(buffer) >= 4 else None
+    if function != 16:
+        return 0
+    if len(buffer) - start < 7:
+        return None
+    return 9 + buffer[start + 6]

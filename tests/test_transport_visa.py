@@ -134,15 +134,8 @@ def test_binary_block_with_embedded_terminators_reads_whole(rm, meter):
 
 def test_several_replies_to_one_line_are_read_one_by_one(rm, lab):
     class Multi(LineEmulator):
-        def handle(self, line):
-            return None
-
-        def feed(self, data):
-            self._pending += data
-            if b"\n" not in self._pending:
-                return b""
-            self._pending.clear()
-            return b"1\n2\n"
+        def respond(self, line):
+            return b"1\n2\n"  # two replies, each framed, to one line
 
     endpoint = registry.register_visa("GPIB0::11::INSTR", Multi(lab, "multi"))
     try:

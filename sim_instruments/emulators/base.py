@@ -11,6 +11,8 @@ reports for it (an error number, a status bit, a message), which each emulator t
 
 from __future__ import annotations
 
+import re
+from collections import deque
 from typing import Any
 
 
@@ -47,27 +49,61 @@ class Emulator:
 
 class LineEmulator(Emulator):
     """An ASCII instrument whose commands end with one of `line_terminators` (CR or LF unless the
-    instrument says otherwise) and whose replies end with `reply_terminator`."""
+    instrument says otherwise) and whose replies end with `reply_terminator`.
+
+    The input buffer holds at most `max_input_bytes` (the partial line and, while `holding`, the lines
+    waiting behind it): a line that would overflow it is discarded up to its terminator and the
+    instrument reports it its own way (`input_overflow`), as an input queue that overflows does. Framing
+    is linear in the bytes received: each byte is scanned once for a terminator."""
 
     reply_terminator: bytes = b"\n"
     line_terminators: bytes = b"\r\n"  # any one of these bytes ends a command
+    max_input_bytes: int = 4096
 
     def __init__(self, lab: Any, name: str, **options: Any) -> None:
         super().__init__(lab, name, **options)
-        self._pending = bytearray()
+        self._partial = bytearray()  # the line being received
+        self._lines: deque[bytes] = deque()  # received lines not yet executed (while `holding`)
+        self._queued_bytes = 0  # their total length
+        self._discarding = False  # inside a line that overflowed the buffer: dropped to its terminator
+        self._terminator = re.compile(b"[" + re.escape(self.line_terminators) + b"]")
 
     def feed(self, data: bytes) -> bytes:
-        self._pending += data
+        out = bytearray(self._run_lines())
+        start, size = 0, len(data)
+        while start < size:
+            found = self._terminator.search(data, start)
+            end = found.start() if found else size
+            piece, start = data[start:end], (found.end() if found else size)
+            if self._discarding:
+                self._discarding = found is None
+                continue
+            if self._queued_bytes + len(self._partial) + len(piece) > self.max_input_bytes:
+                self._partial.clear()  # the input buffer is full: this line is lost
+                self._discarding = found is None
+                out += self.input_overflow()
+                continue
+            self._partial += piece
+            if found:
+                self._lines.append(bytes(self._partial))
+                self._queued_bytes += len(self._partial)
+                self._partial.clear()
+                out += self._run_lines()
+        return bytes(out)
+
+    def _run_lines(self) -> bytes:
         out = bytearray()
-        while not self.holding() and (cut := self._line_end()) >= 0:
-            line, self._pending = bytes(self._pending[:cut]), self._pending[cut + 1 :]
+        while self._lines and not self.holding():
+            line = self._lines.popleft()
+            self._queued_bytes -= len(line)
             if line.strip():
                 out += self.respond(line.decode("ascii", errors="replace"))
         return bytes(out)
 
-    def _line_end(self) -> int:
-        ends = [i for i in map(self._pending.find, self.line_terminators) if i >= 0]
-        return min(ends, default=-1)
+    def input_overflow(self) -> bytes:
+        """What the instrument does when a line overflows its input buffer (the line is discarded):
+        set its error bit or queue its error; the bytes it sends back, if any."""
+        return b""
 
     def holding(self) -> bool:
         """Whether received lines must wait unparsed (an IEEE 488.2 `*WAI` until an operation completes)."""
@@ -82,7 +118,10 @@ class LineEmulator(Emulator):
         return (reply.encode("ascii") if isinstance(reply, str) else reply) + self.reply_terminator
 
     def reset_input(self) -> None:
-        self._pending.clear()
+        self._partial.clear()
+        self._lines.clear()
+        self._queued_bytes = 0
+        self._discarding = False
 
     def handle(self, line: str) -> str | bytes | None:
         """One received line (without its terminator); None sends nothing, as the instrument would."""

@@ -117,6 +117,11 @@ class EspecEmulator(LineEmulator):
             "PRGM": self._program,
         }
 
+    def input_overflow(self) -> bytes:
+        """A line longer than the input buffer: discarded and answered as an unrecognised command (on
+        RS-485 nothing: whose address it carried is lost with it)."""
+        return b"" if self.address is not None else b"NA:CMD ERR" + self.reply_terminator
+
     def handle(self, line: str) -> str | None:
         text = line.strip()
         if self.address is None:

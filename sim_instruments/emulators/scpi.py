@@ -47,6 +47,7 @@ ERROR_MESSAGES = {
     -113: "Undefined header",
     -211: "Trigger ignored",
     -222: "Data out of range",
+    -223: "Too much data",
     -224: "Illegal parameter value",
     -350: "Queue overflow",
 }
@@ -166,6 +167,7 @@ class ScpiEmulator(LineEmulator):
     """A SCPI instrument: subclasses give `idn` and `commands()`; see the module docstring."""
 
     error_queue_size = 10
+    max_input_bytes = 65536  # a program message longer than this is discarded with -223 [inferred]
     signed_error_codes = False  # `+0,"No error"` (the ENA) or `0,"No error"`
     idn = ""
 
@@ -195,6 +197,11 @@ class ScpiEmulator(LineEmulator):
 
     def holding(self) -> bool:
         return self._held is not None
+
+    def input_overflow(self) -> bytes:
+        """A program message longer than the input buffer: discarded, -223 Too much data queued."""
+        self.queue_error(-223)
+        return b""
 
     def reset_input(self) -> None:
         super().reset_input()

@@ -30,6 +30,7 @@ from typing import Any
 from labq.sim_instruments.emulators.base import LineEmulator, Refused
 from labq.sim_instruments.emulators.sr830_buffer import DataBuffer, encode_trace
 from labq.sim_instruments.emulators.sr830_status import (
+    ESR_INP,
     LIAS_INPUT,
     LIAS_OUTPUT,
     LIAS_RANGE,
@@ -77,6 +78,7 @@ class SR830Emulator(LineEmulator):
     """An SR830 wired to the DUT whose `probe` is this instrument's name."""
 
     model = "SR830"
+    max_input_bytes = 256  # the SR830's input queue (manual, ch. 4 "Command syntax" [recalled])
 
     def __init__(self, lab: Any, name: str, **options: Any) -> None:
         super().__init__(lab, name, **options)
@@ -198,6 +200,11 @@ class SR830Emulator(LineEmulator):
         out = bytes(self._stream) + replies
         self._stream.clear()
         return out
+
+    def input_overflow(self) -> bytes:
+        """A line longer than the input queue: discarded, ESR bit 0 INP (input queue overflow) set."""
+        self.status.esr |= 1 << ESR_INP
+        return b""
 
     def respond(self, line: str) -> bytes:
         """The replies to one line's `;`-separated commands, each ASCII one with `reply_terminator`, the

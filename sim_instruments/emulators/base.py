@@ -91,6 +91,11 @@ class LineEmulator(Emulator):
                 out += self._run_lines()
         return bytes(out)
 
+    @property
+    def buffered_bytes(self) -> int:
+        """Bytes held in the input buffer (the partial line and the lines waiting behind `holding`)."""
+        return len(self._partial) + self._queued_bytes
+
     def _run_lines(self) -> bytes:
         out = bytearray()
         while self._lines and not self.holding():

@@ -194,8 +194,11 @@ class SR830Emulator(LineEmulator):
 
     # -- framing: LineEmulator's lines; each reply framed here -----------------------------------
     def feed(self, data: bytes) -> bytes:
-        """The replies to `data`, after the FAST samples taken up to now (`feed(b"")` collects those)."""
-        self.lab.sync()
+        """The replies to `data`, after the FAST samples taken up to now (`feed(b"")` collects those).
+        The world is brought to now here only while FAST streams (each line's commands sync it anyway),
+        so input that holds no complete line costs no world step."""
+        if self.s["fast"] and self.interface == "gpib":
+            self.lab.sync()
         replies = super().feed(data)
         out = bytes(self._stream) + replies
         self._stream.clear()

@@ -28,6 +28,7 @@ applied to channel 1 (`fault_channel` to choose another). An unknown option or f
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable
 from typing import Any
 
@@ -62,7 +63,8 @@ VOLT_UNIT = 5
 PART_NUMBERS = {"TPG 361": ("TPG361", "PTG28040"), "TPG 362": ("TPG362", "PTG28290")}
 COM_INTERVALS_S = (0.1, 1.0, 60.0)  # COM,0 / COM,1 (the default) / COM,2
 
-_MAX_LINE = 80
+_MAX_LINE = 80  # characters of a line kept; the rest of a longer line is dropped
+_CONTROL = re.compile(rb"[\x03\x05\r\n]")  # ETX, ENQ, CR, LF: the bytes that act at once
 _MAX_STREAM_LINES = 64  # what a host's receive buffer holds of an unread power-up stream
 
 
@@ -129,17 +131,22 @@ class TPG36xEmulator(Emulator):
         out = bytearray(self._stream_due())
         if data:
             self._streaming = False  # the first received character ends the power-up stream
-        for byte in data:
+        start = 0
+        while start < len(data):
+            found = _CONTROL.search(data, start)
+            end = len(data) if found is None else found.start()
+            if end > start and len(self._line) < _MAX_LINE:  # text: kept up to _MAX_LINE, spaces dropped
+                self._line += data[start:end].replace(b" ", b"")[: _MAX_LINE - len(self._line)]
+            if found is None:
+                break
+            start, byte = end + 1, data[end]
             if byte == ENQ:
                 out += self._enquire()
             elif byte == ETX:
                 self._line.clear()
-            elif byte in (0x0D, 0x0A):
-                if self._line:
-                    out += self._execute(bytes(self._line))
-                    self._line.clear()
-            elif byte != 0x20 and len(self._line) < _MAX_LINE:
-                self._line.append(byte)
+            elif self._line:  # CR or LF ends the line
+                out += self._execute(bytes(self._line))
+                self._line.clear()
         return bytes(out)
 
     def reset_input(self) -> None:

@@ -42,6 +42,7 @@ default 0), `clock_start` (the controller clock's ISO date-time at start; defaul
 
 from __future__ import annotations
 
+import re
 import struct
 from collections.abc import Callable
 from datetime import datetime
@@ -54,6 +55,7 @@ ILLEGAL_FUNCTION, ILLEGAL_ADDRESS, ILLEGAL_VALUE = 1, 2, 3
 MAX_READ, MAX_WRITE = 125, 123  # registers per request (Modbus application protocol)
 MAX_ADU = 256  # bytes in a Modbus RTU frame (Modbus over serial line V1.02, §2.5.1.1)
 MAX_FRAME = 9 + 255  # the longest frame a 16's byte count can announce
+_FRAME_START = re.compile(rb".[\x03\x06\x10]", re.DOTALL)  # any address, then a function this slave frames
 EVENT_1, EVENTS = 2000, 8  # event outputs 1-8 at 2000 + 10 (n - 1)
 CLOCK_REGISTERS = (1916, 1917, 1918, 1919, 1920, 1921)  # hour, minute, second, month, day, year
 INPUT_OFF = 4  # sensor type code of an input that is off
@@ -271,10 +273,12 @@ class WatlowF4Emulator(Emulator):
             start = size  # another function, sent in one write: answered "illegal function"
             out += self._frame(bytes(buffer))
         while size - start >= 4:
+            found = _FRAME_START.search(buffer, start)
+            if found is None or size - found.start() < 4:
+                start = size - 3 if found is None else found.start()  # no 03/06/16 frame starts before
+                break
+            start = found.start()
             length = _frame_length(buffer, start)
-            if length == 0:
-                start += 1  # no frame of a known function starts here: next byte
-                continue
             if length is None:
                 break  # a 16 frame whose byte count has not arrived yet
             if size - start < length:
@@ -326,14 +330,10 @@ class WatlowF4Emulator(Emulator):
 
 
 def _frame_length(buffer: bytearray, start: int) -> int | None:
-    """The length of a 03 / 06 / 16 request frame starting at `buffer[start]` (4 bytes or more are there):
-    0 where no such frame can start (another function code, or a 16 frame whose counts disagree), None
-    while a 16 frame's byte count is still to come."""
-    function = buffer[start + 1]
-    if function in (3, 6):
+    """The length of the 03 / 06 / 16 request frame starting at `buffer[start]` (4 bytes or more are
+    there), None while a 16 frame's byte count is still to come."""
+    if buffer[start + 1] != 16:
         return 8
-    if function != 16:
-        return 0
     if len(buffer) - start < 7:
         return None
     return 9 + buffer[start + 6]

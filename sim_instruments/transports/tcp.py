@@ -11,10 +11,18 @@ passes them, CR LF for Espec). A reply leaves no earlier than the emulator's `re
 clock. Each instrument listens to one client at a time (a newer connection replaces the older), as a
 TPG's Ethernet port or a serial-to-Ethernet converter does. Accepted sockets get TCP_NODELAY, and
 TCP_QUICKACK after every read, so a client that leaves Nagle on still sees sub-millisecond replies
-(docs/python_stack.md#nagle-stall). One lock serialises every emulator, because they share one world. Until the
-client's first byte an idle line is polled with `feed(b"")`, so an instrument may speak unprompted
-(a gauge streaming after power-up stops at the first byte it receives); after that the server only
-answers.
+(docs/python_stack.md#nagle-stall).
+
+One lock serialises every emulator, because they share one world; it is fair (first come, first served)
+and held for at most `FEED_SLICE_BYTES` of one client's input at a time, so a client flooding one
+instrument (garbage, a 10 MB line) delays another instrument's reply by one slice, not by the flood.
+Each emulator bounds its own input buffer (docs/reliability.md). An idle line is polled with
+`feed(b"")` for the connection's whole life (every `IDLE_POLL_S`, sooner when a deferred reply falls
+due), so an instrument may speak unprompted: a gauge streaming after power-up or after `COM`, a reply
+that `*WAI` held. Replies are sent outside the lock; a client that stops reading blocks only its own
+connection, which is dropped once a reply has waited `send_timeout_s` to be taken. Finished
+connections' threads are forgotten, so a server that has seen many connections holds no more than it
+serves.
 """
 
 from __future__ import annotations
@@ -22,11 +30,17 @@ from __future__ import annotations
 import contextlib
 import socket
 import threading
+from collections.abc import Iterator
 from typing import Any
 
 from labq.sim_instruments.transports.faults import LinkDown
 
 IDLE_POLL_S = 0.1  # wall seconds between idle polls of a quiet connection
+MIN_POLL_S = 0.002  # the shortest wait for a deferred reply (wall seconds)
+FEED_SLICE_BYTES = 4096  # the most input one emulator takes per hold of the world lock
+RECV_BYTES = 65536
+SEND_TIMEOUT_S = 10.0  # wall seconds a reply may wait for a client that does not read
+BACKLOG = 64  # pending connections per listening socket
 _QUICKACK = getattr(socket, "TCP_QUICKACK", None)
 
 
@@ -36,7 +50,8 @@ class TcpLab:
     def __init__(self, instruments: dict[str, tuple[Any, int]], host: str = "127.0.0.1") -> None:
         self.instruments = dict(instruments)
         self.host = host
-        self.lock = threading.RLock()  # the world is shared: one exchange at a time
+        self.lock = FairLock()  # the world is shared: one exchange at a time, in order of arrival
+        self.send_timeout_s = SEND_TIMEOUT_S
         self.ports: dict[str, int] = {}
         self._stop = threading.Event()
         self._listeners: list[socket.socket] = []
@@ -55,7 +70,7 @@ class TcpLab:
                     sock.bind((self.host, int(port)))
                 except OSError as exc:
                     raise OSError(exc.errno, f"{name}: port {port}: {exc.strerror}") from None
-                sock.listen(4)
+                sock.listen(BACKLOG)
                 sock.settimeout(0.2)
                 self.ports[name] = sock.getsockname()[1]
                 self._spawn(self._accept_loop, name, emulator, sock)
@@ -66,6 +81,7 @@ class TcpLab:
 
     def _spawn(self, target: Any, *args: Any) -> None:
         thread = threading.Thread(target=target, args=args, name=f"labq-sim-{args[0]}", daemon=True)
+        self._threads = [t for t in self._threads if t.is_alive()]  # finished connections forgotten
         self._threads.append(thread)
         thread.start()
 
@@ -93,43 +109,53 @@ class TcpLab:
                 _shut(conn)  # the instrument is still down: the client sees the connection closed
                 continue
             conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            conn.setsockopt(socket.SOL_SOCKET, socket.SO_KEEPALIVE, 1)  # a vanished peer is found in time
             conn.settimeout(IDLE_POLL_S)
             self._clients.add(conn)
             self._spawn(self._serve, name, emulator, conn)
 
     def _serve(self, name: str, emulator: Any, conn: socket.socket) -> None:
-        spoken = False  # whether the client has sent anything yet
         try:
             while not self._stop.is_set():
+                conn.settimeout(self._poll_s(emulator))
                 try:
-                    data = conn.recv(65536)
+                    data = conn.recv(RECV_BYTES)
                 except TimeoutError:
-                    if spoken:
-                        continue
-                    data = None  # idle before the client's first byte: let the instrument speak
+                    data = None  # idle: let the instrument speak (a stream, a deferred reply)
                 if data == b"":
                     return  # the client closed
-                spoken = spoken or bool(data)
                 if data and _QUICKACK is not None:
                     conn.setsockopt(socket.IPPROTO_TCP, _QUICKACK, 1)
-                with self.lock:
-                    if self._current.get(name) is not conn:
-                        return  # replaced by a newer connection
-                    out = emulator.feed(data or b"")
-                    ready_at = emulator.ready_at
-                if out:
-                    self._wait_until(emulator.clock, ready_at)
-                    conn.sendall(out)
+                for piece in _slices(data or b""):
+                    with self.lock:
+                        if self._current.get(name) is not conn:
+                            return  # replaced by a newer connection
+                        out = emulator.feed(piece)
+                        ready_at = emulator.ready_at
+                    if out:
+                        self._wait_until(emulator.clock, ready_at)
+                        conn.settimeout(self.send_timeout_s)
+                        conn.sendall(out)  # outside the lock: a slow reader stalls only itself
         except LinkDown:
             return  # an injected disconnect: drop the connection
         except OSError:
-            return
+            return  # the client went away, or did not take a reply within send_timeout_s
         finally:
             self._clients.discard(conn)
             with self.lock:
                 if self._current.get(name) is conn:
                     del self._current[name]
             _shut(conn)
+
+    @staticmethod
+    def _poll_s(emulator: Any) -> float:
+        """Wall seconds to wait for input before the next idle poll: `IDLE_POLL_S`, or until a deferred
+        reply falls due on the lab clock."""
+        clock = emulator.clock
+        if getattr(clock, "advance", None) is not None:
+            return IDLE_POLL_S  # a virtual clock: time moves only when someone moves it
+        due_s = (emulator.ready_at - clock.now()) / float(getattr(clock, "scale", 1.0))
+        return IDLE_POLL_S if due_s <= 0 else min(IDLE_POLL_S, max(due_s, MIN_POLL_S))
 
     def _wait_until(self, clock: Any, lab_time_s: float) -> None:
         """Hold a reply until `lab_time_s` on the lab clock (a scaled clock runs `scale` times wall time)."""
@@ -172,3 +198,36 @@ def _shut(conn: socket.socket) -> None:
         conn.shutdown(socket.SHUT_RDWR)
     with contextlib.suppress(OSError):
         conn.close()
+
+
+def _slices(data: bytes) -> Iterator[bytes]:
+    """`data` in pieces of at most `FEED_SLICE_BYTES` (b"" once for an idle poll)."""
+    if not data:
+        yield b""
+        return
+    view = memoryview(data)
+    for start in range(0, len(data), FEED_SLICE_BYTES):
+        yield bytes(view[start : start + FEED_SLICE_BYTES])
+
+
+class FairLock:
+    """A non-reentrant lock granted in order of request, so no thread can re-take it ahead of a waiter
+    (Python's own lock lets the releasing thread win again, which starves the other instruments)."""
+
+    def __init__(self) -> None:
+        self._cond = threading.Condition(threading.Lock())
+        self._next_ticket = 0
+        self._serving = 0
+
+    def __enter__(self) -> FairLock:
+        with self._cond:
+            ticket = self._next_ticket
+            self._next_ticket += 1
+            while self._serving != ticket:
+                self._cond.wait()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        with self._cond:
+            self._serving += 1
+            self._cond.notify_all()

@@ -281,23 +281,45 @@ class SR830(Driver):
         self.clock.sleep(excite_s)
         sens_index, _ = self._autorange(SENSITIVITIES_V.index(self.sensitivity_v), self._settle_s(tc))
         self.write("REST")
+        strt_s = self.clock.now()
         self.write("STRT")
         start_s = self.clock.now()
         self.drive_off()
         cut_s = self.clock.now()
+        # The lock-in's own count once it has cut the drive (commands run in order): every sample from
+        # this one on is surely after the cut, whatever the client's clock says (docs/measurement.md#timing).
+        points_at_cut = self.query("SPTS?", parse_int)
         self.clock.sleep(record_s + (cut_s - start_s))
+        paus_s = self.clock.now()
         self.write("PAUS")
+        paused_s = self.clock.now()
         n = self.query("SPTS?", parse_int)
         if not 0 < n <= BUFFER_POINTS:
             raise InstrumentError(self.name, f"the buffer holds {n} points after a {record_s:g} s record")
-        x_v, y_v = self._trace(1, n), self._trace(2, n)
         sample_s = start_s + np.arange(n) / rate_hz
         after = sample_s >= cut_s
+        # The lock-in's count ahead of the client's timeline by more than the one sample an exchange may
+        # take (a client too slow for a scaled lab clock, a lagging link): t = 0 at the lock-in's count
+        # instead, so no sample of the record is still driven, and the lag kept for the timing check.
+        lag_points = max(0, points_at_cut - int(n - after.sum()))
+        if lag_points > 1:
+            after = np.arange(n) >= points_at_cut
+            sample_s = cut_s + (np.arange(n) - points_at_cut) / rate_hz
+        if not after.any():
+            raise InstrumentError(self.name, f"the buffer ({n} points) was full before the drive was cut: "
+                                  f"the client is too slow for the lab clock")  # fmt: skip
+        # The buffer's length against the client's own elapsed time from STRT to PAUS (one sample either way).
+        full = n >= BUFFER_POINTS
+        low_s, high_s = paus_s - start_s - 1.0 / rate_hz, paused_s - strt_s + 1.0 / rate_hz
+        count_error_s = 0.0 if full else max(low_s - n / rate_hz, n / rate_hz - high_s, 0.0)
+        x_v, y_v = self._trace(1, n), self._trace(2, n)
         settings = {
             "time_constant_s": tc, "filter_slope_db": self._slope_db, "sample_rate_hz": rate_hz,
             "buffer_points": n, "points_before_cut": int(n - after.sum()), "drive_v": drive_v,
             "residual_drive_v": MIN_DRIVE_V, "sensitivity_v": SENSITIVITIES_V[sens_index],
             "excite_s": excite_s, "record_s": record_s, "requested_drive_hz": float(drive_hz),
+            "points_at_cut": points_at_cut, "cut_lag_s": lag_points / rate_hz,
+            "buffer_count_error_s": count_error_s,
         }  # fmt: skip
         return Ringdown(
             time_s=sample_s[after] - cut_s,

@@ -163,6 +163,7 @@ def test_ringdown_buffers_x_and_y_and_cuts_the_drive_at_t0() -> None:
         (b"SEND 0\n", None), (b"SLVL 0.100\n", None), (b"*ESR?\n", "0"),
         (b"SENS?\n", "20"), (b"LIAS?\n", "0"),
         (b"REST\n", None), (b"STRT\n", None), (b"SLVL 0.004\n", None),
+        (b"SPTS?\n", "0"),  # the lock-in's own count at the cut (the client's timing is checked against it)
         (b"PAUS\n", None), (b"SPTS?\n", "4"),
         (b"TRCA? 1,0,4\n", x), (b"TRCA? 2,0,4\n", y),
     ])  # fmt: skip

@@ -15,6 +15,7 @@ SHORT_RECORD = "short_record"  # ring-down record after the dropped transient un
 FEEDTHROUGH_BIAS = "feedthrough_bias"  # 3 dB width biased by a complex background (> 1 %)
 POOR_FIT = "poor_fit"  # reduced χ² well above 1: the model does not describe the data
 NO_BACKGROUND_CHECK = "no_background_check"  # 3 dB: the background could not be estimated
+CLOCK_MISMATCH = "clock_mismatch"  # ring-down: the lock-in's timing and the client's clock disagree
 
 FLAGS = (
     FEW_POINTS_IN_LINEWIDTH,
@@ -26,6 +27,7 @@ FLAGS = (
     FEEDTHROUGH_BIAS,
     POOR_FIT,
     NO_BACKGROUND_CHECK,
+    CLOCK_MISMATCH,
 )
 
 

@@ -15,6 +15,7 @@ import numpy as np
 from labq.fit import FitError, FitResult, fit_bandwidth, fit_lorentzian, fit_phase, fit_ringdown
 from labq.protocol import Measure, Search
 from labq.roles import FrequencyResponse, ResonanceProbe, Ringdown
+from labq.runner.timing import ringdown_timing_flags
 
 SR830_MAX_BUFFER = 16383  # points per channel (SR830 manual, data buffer)
 MAX_SAMPLE_RATE_HZ = 512.0
@@ -102,20 +103,26 @@ def measure_ringdown(probe: ResonanceProbe, estimate: Estimate, measure: Measure
             time_constant_s=s["time_constant_s"],
             sample_rate_hz=s["sample_rate_hz"],
         )
-        fit = fit_ringdown(
-            trace.time_s,
-            trace.envelope,
-            trace.demod_hz,
-            time_constant_s=trace.time_constant_s,
-            filter_order=trace.filter_order,
-        )
-        out.ringdown, out.fits = trace, [fit]
+        out.ringdown = trace
+        try:
+            fit = fit_ringdown(
+                trace.time_s,
+                trace.envelope,
+                trace.demod_hz,
+                time_constant_s=trace.time_constant_s,
+                filter_order=trace.filter_order,
+            )
+        except FitError as exc:  # no fit is a failed point, not a crashed run
+            out.fits, out.flags = [], [*out.flags, str(exc)]
+            break
+        out.fits = [fit]
         detuning = abs(fit.f0_hz - estimate.f0_hz)
         # Driven more than a linewidth off resonance: too little amplitude. Drive again at the fitted f0.
         if attempt == 0 and math.isfinite(fit.q) and fit.q > 0 and detuning > fit.f0_hz / fit.q:
             estimate = Estimate(fit.f0_hz, fit.q)
             continue
         break
+    out.flags += ringdown_timing_flags(out.ringdown.settings, estimate.tau_s)  # labq/runner/timing.py
     return out
 
 

@@ -69,3 +69,33 @@ DEVICE = {
     "coefficient": (0.0, 1e6),
     "count": (0.0, 1e9),
 }
+
+# The simulated world (`[simulation]` of a bench) and its injected faults (`[instruments.NAME.faults]`),
+# by field name; any other number there by its unit suffix (`SIMULATION_UNITS`), else `SIMULATION_OTHER`.
+SIMULATION = {
+    "seed": (0, 2**63 - 1),  # numpy's seed sequences take non-negative integers; int64 in the run file
+    "max_step_s": (1e-3, 3600.0),  # the world's longest exact step: below 1 ms a lab hour is 3.6e6 steps
+    "damping_ratio": (0.01, 100.0),  # ζ of the chamber's air loop: from ringing for ever to overdamped
+    "calibration_factor": (1e-3, 1e3),  # a gauge reading a thousand times off is no gauge
+    "ramp_c_per_min": TEMPERATURE_RATE_C_PER_MIN,
+    "reply_delay_s": (0.0, LINK_TIMEOUT_MAX_S),  # a reply later than the longest link timeout is lost
+    "reply_jitter_s": (0.0, LINK_TIMEOUT_MAX_S),
+    "down_s": (0.0, LINK_TIMEOUT_MAX_S),
+    "disconnect_after_writes": (0, 10**9),
+    "fault_channel": (1, 2),  # a TPG 362 has two channels
+    "sensor_error": (0.0, 1e9),  # [from_s, to_s] on the lab clock: 30 years is beyond any run
+    "overrange": (0.0, 1e9),
+    "alarm_at_s": (0.0, 1e9),
+}
+SIMULATION_UNITS = {
+    "probability": (0.0, 1.0),
+    "c": TEMPERATURE_C,
+    "pa": PRESSURE_PA,
+    "s": (0.0, 1e9),  # a time constant or a time on the lab clock: 30 years at most, never negative
+    "k": (0.0, 1000.0),  # a temperature fluctuation
+    "ppm": (0.0, 1e6),
+    "m3": (1e-9, 1e6),  # a chamber's volume
+    "sigma": (0.0, 10.0),  # a relative spread
+    "max": (0.0, 1.0),  # extra_inverse_q_max: an extra 1/Q above 1 is no resonator
+}
+SIMULATION_OTHER = (0.0, 1e12)  # flows and other positive SI quantities of the world

@@ -13,8 +13,10 @@ does not load the world.
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Any, TypeAlias
 
+from labq import bounds as B
 from labq.bench.spec import IN_PROCESS_SCHEME, BenchSpec, InstrumentSpec
 from labq.clock import Clock, VirtualClock
 from labq.config import Fields
@@ -38,10 +40,50 @@ def parse_instrument_faults(table: Fields | None) -> tuple[FaultSpec, dict[str, 
 
 
 def check_world(spec: BenchSpec) -> None:
-    """Build the world once on a throw-away clock: its own fields are checked where they are read."""
+    """Bound every number of `[simulation]` and of each `[instruments.NAME.faults]` (`labq.bounds`), then
+    build the world once on a throw-away clock: its own fields are checked where they are read."""
     from labq.sim_instruments.world import Lab
 
-    Lab.from_config(spec.fields(), VirtualClock(), _devices(spec))
+    root = spec.fields()
+    if root.has("simulation"):
+        check_simulation_numbers(root.table("simulation"))
+    for _name, inst in root.tables("instruments") if root.has("instruments") else []:
+        if inst.has("faults"):
+            check_simulation_numbers(inst.table("faults"))
+    Lab.from_config(root, VirtualClock(), _devices(spec))
+
+
+def simulation_bound(name: str) -> tuple[float, float]:
+    """The bound of a `[simulation]` or `faults` number: by field name, else by unit suffix."""
+    if name in B.SIMULATION:
+        return B.SIMULATION[name]
+    suffix = name.rsplit("_", 1)[-1]
+    if name.endswith("_per_s") or name.endswith("_per_min"):
+        return B.SIMULATION_OTHER
+    return B.SIMULATION_UNITS.get(suffix, B.SIMULATION_OTHER)
+
+
+def _show(bound: float) -> str:
+    return f"{bound:g}" if isinstance(bound, float) else str(bound)
+
+
+def check_simulation_numbers(table: Fields) -> None:
+    """Every number in `table` and its sub-tables (lists element by element) within `simulation_bound`:
+    an `InputError` naming the file and dotted field otherwise (`reply_delay_s = 1e308`, a probability
+    of 2, a negative time, a seed beyond int64)."""
+    for key, value in table.data.items():
+        if isinstance(value, dict):
+            check_simulation_numbers(table.table(key))
+            continue
+        items = value if isinstance(value, list) else [value]
+        for i, item in enumerate(items):
+            if isinstance(item, bool) or not isinstance(item, int | float):
+                continue  # strings and switches are the reader's to check
+            low, high = simulation_bound(key)
+            field = key if not isinstance(value, list) else f"{key}[{i}]"
+            finite = isinstance(item, int) or math.isfinite(item)  # an int may exceed any float
+            if not (finite and low <= item <= high):
+                raise table.error(field, f"must be within [{_show(low)}, {_show(high)}], not {item!r}")
 
 
 def _devices(spec: BenchSpec) -> dict[str, Any]:

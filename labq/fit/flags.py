@@ -16,6 +16,7 @@ FEEDTHROUGH_BIAS = "feedthrough_bias"  # 3 dB width biased by a complex backgrou
 POOR_FIT = "poor_fit"  # reduced χ² well above 1: the model does not describe the data
 NO_BACKGROUND_CHECK = "no_background_check"  # 3 dB: the background could not be estimated
 DRIFT_BIAS = "drift_bias"  # f0 moved (significantly) over 0.1 Γ during an up/down sweep: not settled
+CLOCK_MISMATCH = "clock_mismatch"  # ring-down: the lock-in's timing and the client's clock disagree
 
 FLAGS = (
     FEW_POINTS_IN_LINEWIDTH,
@@ -28,6 +29,7 @@ FLAGS = (
     POOR_FIT,
     NO_BACKGROUND_CHECK,
     DRIFT_BIAS,
+    CLOCK_MISMATCH,
 )
 
 

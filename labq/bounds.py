@@ -80,7 +80,7 @@ SIMULATION = {
     "ramp_c_per_min": TEMPERATURE_RATE_C_PER_MIN,
     "reply_delay_s": (0.0, LINK_TIMEOUT_MAX_S),  # a reply later than the longest link timeout is lost
     "reply_jitter_s": (0.0, LINK_TIMEOUT_MAX_S),
-    "down_s": (0.0, LINK_TIMEOUT_MAX_S),
+    "down_s": (0.0, 1e9),  # a link down for good (1e9 s: 30 years of lab clock) is a fault worth simulating
     "disconnect_after_writes": (0, 10**9),
     "fault_channel": (1, 2),  # a TPG 362 has two channels
     "sensor_error": (0.0, 1e9),  # [from_s, to_s] on the lab clock: 30 years is beyond any run

@@ -2,7 +2,8 @@
 
 The simulated truth is not the model: every device draws a fabrication offset of f0 per mode, an extra
 loss 1/Q per mode and a scale of its gas damping from the lab's seed (or takes them from the bench file),
-and its Q(T, P) is the model's at the device temperature with these deviations. The model is evaluated
+and its Q(T, P) is the model's at the device temperature with these deviations, and with the model-form
+deviations of labq.sim_instruments.world.deviations where the bench switches them on. The model is evaluated
 only when the temperature or the gas pressure has moved appreciably, so stepping the world stays cheap.
 """
 
@@ -12,6 +13,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from labq.sim_instruments.world.deviations import FormDeviations, drive_force_n
 from labq.sim_instruments.world.vacuum import sealed_gas_pressure_pa
 
 from labq.errors import InputError
@@ -81,10 +83,13 @@ class SimDut:
     feedthrough_slope_per_hz: complex = 0j  # its slope with frequency, about feedthrough_reference_hz
     feedthrough_reference_hz: float = 0.0
     noise_v_per_rt_hz: float = 1e-6  # white electronic noise of the readout, per quadrature
+    form: FormDeviations = field(default_factory=FormDeviations)  # model-form deviations (none by default)
+    drive_level_v: float = 0.0  # the last non-zero drive (V rms): sets the amplitude if `form` depends on it
     modes: dict[str, ModeState] = field(default_factory=dict)
     version: int = 0  # counts re-evaluations, so a probe knows when to rebuild its system
     _at: tuple[float, float] | None = None  # (T, P) of the last Q evaluation
     _f0_at: float = math.nan  # T of the last f0 evaluation
+    _amplitude_um: dict[str, float] = field(default_factory=dict)  # per mode, at the last Q evaluation
 
     def __post_init__(self) -> None:
         if self.package not in PACKAGES:
@@ -96,42 +101,77 @@ class SimDut:
     def gas_pressure_pa(self, chamber_pressure_pa: float, temperature_c: float) -> float:
         """The pressure of the gas around the device: the chamber's, or the sealed package's own."""
         if self.package == "sealed":
-            return sealed_gas_pressure_pa(self.sealing_pressure_pa, self.device.sealing_temperature_c, temperature_c)
+            t_seal = self.device.sealing_temperature_c
+            p_seal = self.form.sealing_pressure_pa(self.sealing_pressure_pa, t_seal, temperature_c)
+            return sealed_gas_pressure_pa(p_seal, t_seal, temperature_c)
         return chamber_pressure_pa
 
     def true_f0_hz(self, mode: str, temperature_c: float) -> float:
         f0 = float(resonance_frequency_hz(self.device, mode, temperature_c))
-        return f0 * (1.0 + 1e-6 * self.hidden.f0_offset_ppm[mode])
+        f0 = f0 * (1.0 + 1e-6 * self.hidden.f0_offset_ppm[mode])
+        if self.form.amplitude_dependent:  # Duffing: at the amplitude of the last Q evaluation
+            f0 *= self.form.f0_factor(self._amplitude_um.get(mode, 0.0))
+        return f0
 
     def true_q(self, mode: str, temperature_c: float, chamber_pressure_pa: float) -> float:
+        form = self.form
         if self.package == "sealed":
-            p, package = self.sealing_pressure_pa, "sealed"
+            p = form.sealing_pressure_pa(self.sealing_pressure_pa, self.device.sealing_temperature_c, temperature_c)
+            package = "sealed"
         else:
             p, package = chamber_pressure_pa, "open"
         b = budget(
-            self.device,
+            form.true_device(self.device),
             mode,
             temperature_c,
             p,
             package,
-            extra_inverse_q=self.hidden.extra_inverse_q[mode],
+            extra_inverse_q=self.hidden.extra_inverse_q[mode] + form.temperature_inverse_q(temperature_c),
             air_scale=self.hidden.air_scale,
         )
-        return float(b.q["total"])
+        q = float(b.q["total"])
+        if form.amplitude_dependent:
+            q = self._at_amplitude(mode, temperature_c, q)
+        return q
+
+    def _at_amplitude(self, mode: str, temperature_c: float, q_linear: float) -> float:
+        """Q at the steady-state resonant amplitude of the present drive level (quasi-static)."""
+        m = self.device.modes[mode]
+        f0 = float(resonance_frequency_hz(self.device, mode, temperature_c))
+        force = drive_force_n(self.coupling.get(mode, 0.0), self.drive_force_n_per_v, self.drive_level_v)
+        a = self.form.steady_amplitude_um(q_linear, f0, force, m.effective_mass_kg)
+        self._amplitude_um[mode] = a
+        return 1.0 / (1.0 / q_linear + self.form.amplitude_inverse_q(a))
+
+    def set_drive_level(self, drive_v: float) -> None:
+        """The probe's drive changed: with an amplitude-dependent form, re-evaluate f0 and Q at once (a
+        drive of 0, a ring-down's record, keeps the last level: the Q of the excitation's amplitude)."""
+        if not self.form.amplitude_dependent or drive_v <= 0.0 or drive_v == self.drive_level_v:
+            return
+        self.drive_level_v = float(drive_v)
+        if self._at is not None:
+            last_t, last_p = self._f0_at, self._at[1]
+            for m in self.device.modes:  # the amplitudes first, so that update()'s f0 uses the new ones
+                self.true_q(m, last_t, last_p)
+            self._at = None
+            self.update(last_t, last_p)
 
     def truth(self, temperature_c: float, chamber_pressure_pa: float) -> dict[str, object]:
         modes = {}
         for m in self.device.modes:
+            q = self.true_q(m, temperature_c, chamber_pressure_pa)  # first: it sets an amplitude-dependent f0's A
             f0 = self.true_f0_hz(m, temperature_c)
-            q = self.true_q(m, temperature_c, chamber_pressure_pa)
             modes[m] = {"f0_hz": f0, "q": q, "ringdown_tau_s": q / (math.pi * f0), "linewidth_hz": f0 / q}
-        return {
+        out = {
             "device_temperature_c": temperature_c,
             "package": self.package,
             "gas_pressure_pa": self.gas_pressure_pa(chamber_pressure_pa, temperature_c),
             "probe": self.probe,
             "modes": modes,
         }
+        if self.form.active:
+            out["model_form"] = self.form.as_dict()
+        return out
 
     # -- what the resonator is stepped with ------------------------------------------------------
     def update(self, temperature_c: float, chamber_pressure_pa: float) -> bool:

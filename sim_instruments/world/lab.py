@@ -18,6 +18,7 @@ from dataclasses import fields
 from typing import Any, Protocol
 
 from labq.sim_instruments.world.chamber import Chamber, ChamberParameters
+from labq.sim_instruments.world.deviations import MAGNITUDES, FormDeviations, ModelForm
 from labq.sim_instruments.world.dut import DeviationSpread, HiddenDeviations, SimDut, default_coupling
 from labq.sim_instruments.world.noise import seeded_rng
 from labq.sim_instruments.world.resonator import Probe
@@ -102,18 +103,21 @@ class Lab:
         vacuum: Mapping[str, Any] | None = None,
         deviations: Mapping[str, Any] | None = None,
         gauges: Mapping[str, float] | None = None,
+        model_form: Mapping[str, Any] | None = None,
     ) -> Lab:
         """A lab without a bench file. `duts` maps a name to the keys of a bench file's `[duts.NAME]`
         table (all optional: the paper's device, open package, no probe); `chamber`, `vacuum`,
-        `deviations` are the fields of the dataclasses they name; `gauges` fixes calibration factors."""
+        `deviations` are the fields of the dataclasses they name; `gauges` fixes calibration factors;
+        `model_form` the fields of `[simulation.model_form]` (labq.sim_instruments.world.deviations)."""
         clock = clock or VirtualClock()
         spread = DeviationSpread(**(deviations or {}))
+        form = ModelForm.from_table(Fields(dict(model_form or {}), "model_form"))
         built = []
         for name, spec in (duts or {}).items():
             unknown = set(spec) - set(_DUT_KEYS)
             if unknown:
                 raise InputError("duts", f"unknown keys {sorted(unknown)}", field=name)
-            built.append(_make_dut(name, dict(spec), seed, spread, "duts"))
+            built.append(_make_dut(name, dict(spec), seed, spread, "duts", form))
         return cls(
             clock,
             seed,
@@ -132,10 +136,11 @@ class Lab:
         in it has its `device` file read here."""
         sim = bench.table("simulation", {})
         seed = sim.integer("seed", bench.table("bench", {}).integer("seed", 0))
-        sim.reject_unknown(["seed", "chamber", "vacuum", "deviations", "gauges", "max_step_s"])
+        sim.reject_unknown(["seed", "chamber", "vacuum", "deviations", "model_form", "gauges", "max_step_s"])
         chamber = ChamberParameters(**_dataclass_fields(sim.table("chamber", {}), ChamberParameters))
         vacuum = VacuumParameters(**_dataclass_fields(sim.table("vacuum", {}), VacuumParameters))
         spread = DeviationSpread(**_dataclass_fields(sim.table("deviations", {}), DeviationSpread))
+        form = ModelForm.from_table(sim.table("model_form", {}))
         gauges = {}
         for gname, g in sim.tables("gauges") if sim.has("gauges") else []:
             g.reject_unknown(["calibration_factor"])
@@ -161,7 +166,7 @@ class Lab:
                     spec[key] = d.table(key).data
             if devices is not None and dname in devices:
                 spec["device"] = devices[dname]
-            duts.append(_make_dut(dname, spec, seed, spread, f"{bench.source}: duts.{dname}"))
+            duts.append(_make_dut(dname, spec, seed, spread, f"{bench.source}: duts.{dname}", form))
         return cls(
             clock,
             seed,
@@ -275,13 +280,15 @@ def _dataclass_fields(table: Fields, cls: type) -> dict[str, Any]:
     return {n: table.number(n) for n in names if table.has(n)}
 
 
-def _make_dut(name: str, spec: dict[str, Any], seed: int, spread: DeviationSpread, source: str) -> SimDut:
+def _make_dut(
+    name: str, spec: dict[str, Any], seed: int, spread: DeviationSpread, source: str, form: ModelForm | None = None
+) -> SimDut:
     dev = spec.get("device", DEFAULT_DEVICE)
     device: Device = dev if isinstance(dev, Device) else load_device(dev)
     modes = list(device.modes)
     hidden = HiddenDeviations.draw(modes, spread, seeded_rng(seed, f"dut:{name}"))
     given = dict(spec.get("hidden", {}))
-    unknown = set(given) - {"f0_offset_ppm", "extra_inverse_q", "air_scale"}
+    unknown = set(given) - {"f0_offset_ppm", "extra_inverse_q", "air_scale", *MAGNITUDES}
     if unknown:
         raise InputError(source, f"unknown keys {sorted(unknown)}", field="hidden")
     hidden = HiddenDeviations(
@@ -291,6 +298,8 @@ def _make_dut(name: str, spec: dict[str, Any], seed: int, spread: DeviationSprea
         ),
         air_scale=float(given.get("air_scale", hidden.air_scale)),
     )
+    # the model-form deviations draw from a stream of their own: the draws above stay as they were
+    shape = FormDeviations.draw(form or ModelForm(), seeded_rng(seed, f"form:{name}")).with_overrides(given, source)
     coupling = default_coupling(modes)
     coupling.update({k: float(v) for k, v in dict(spec.get("coupling", {})).items()})
     unknown_modes = set(coupling) - set(modes)
@@ -316,6 +325,7 @@ def _make_dut(name: str, spec: dict[str, Any], seed: int, spread: DeviationSprea
         sealing_pressure_pa=float(sealing),
         hidden=hidden,
         coupling=coupling,
+        form=shape,
         **kwargs,
     )
 

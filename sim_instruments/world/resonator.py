@@ -66,6 +66,8 @@ class Probe:
             self.frequency_hz = float(frequency_hz)
         if amplitude_v is not None:
             self.amplitude_v = max(0.0, float(amplitude_v))
+            if self.dut is not None:  # an amplitude-dependent device re-evaluates f0 and Q (world.deviations)
+                self.dut.set_drive_level(self.amplitude_v)
 
     def configure(
         self, *, time_constant_s: float | None = None, stages: int | None = None, integrator: bool | None = None

@@ -24,7 +24,7 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -99,7 +99,7 @@ package = "sealed"
 [setpoints]
 temperature_c = [-40.0, -15.0, 10.0, 35.0, 60.0]
 [settle]
-temperature_hold_s = 600
+temperature_hold_s = 300
 [measure]
 drive_v = {drives}
 """,
@@ -112,7 +112,7 @@ package = "open"
 temperature_c = [-40.0, 10.0, 60.0]
 pressure_pa = [0.05]
 [settle]
-temperature_hold_s = 600
+temperature_hold_s = 300
 [measure]
 drive_v = {drives}
 """,
@@ -184,6 +184,22 @@ def _job(args: tuple[str, int, int, str]) -> dict[str, Any]:
     return run_campaign(case, seed, n_duts, Path(root) / f"{case}-{seed}")
 
 
+def _wrong(kinds: list[str], expected: str | None) -> list[str]:
+    return [k for k in kinds if k not in ("extra_loss", "gas_scale") and k != expected]
+
+
+def _print_trials(r: dict[str, Any], details: bool) -> None:
+    expected = CASES[r["case"]][1]
+    for dut, kinds in r["named"].items():
+        others = _wrong(kinds, expected)
+        print(f"{r['case']:22s} seed {r['seed']} {dut}: named {', '.join(kinds) or '-'}"
+              f"{'  WRONG: ' + ', '.join(others) if others else ''}  ({r['wall_s']:.0f} s)", flush=True)  # fmt: skip
+        if details:
+            for f in r["findings"]:
+                if f["device"] == dut and f["kind"] not in ("extra_loss", "gas_scale"):
+                    print(f"    {f['kind']:22s} p = {f['p_value']}", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2])
@@ -199,28 +215,22 @@ def main() -> None:
     start = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         root = str(args.keep or tmp)
-        jobs = [(c, s, args.duts, root) for c in args.cases for s in args.seeds]
-        if args.jobs > 1:
-            with ProcessPoolExecutor(args.jobs) as pool:
-                results = list(pool.map(_job, jobs))
-        else:
-            results = [_job(j) for j in jobs]
+        jobs = [(c, s, args.duts, root) for s in args.seeds for c in args.cases]  # every case once first
+        results = []
+        with ProcessPoolExecutor(max(1, args.jobs)) as pool:
+            for future in as_completed([pool.submit(_job, j) for j in jobs]):
+                r = future.result()
+                results.append(r)
+                _print_trials(r, args.details)
     outcomes: dict[str | None, list[set[str]]] = {}
     hits = total = wrong = 0
-    for r in results:
+    for r in sorted(results, key=lambda r: (list(CASES).index(r["case"]), r["seed"])):
         expected = CASES[r["case"]][1]
-        for dut, kinds in r["named"].items():
+        for kinds in r["named"].values():
             outcomes.setdefault(r["case"], []).append(set(kinds))
-            others = [k for k in kinds if k not in ("extra_loss", "gas_scale") and k != expected]
             total += 1
             hits += expected is None or expected in kinds
-            wrong += bool(others)
-            print(f"{r['case']:22s} seed {r['seed']} {dut}: named {', '.join(kinds) or '-'}"
-                  f"{'  WRONG: ' + ', '.join(others) if others else ''}  ({r['wall_s']:.0f} s)")  # fmt: skip
-            if args.details:
-                for f in r["findings"]:
-                    if f["device"] == dut and f["kind"] not in ("extra_loss", "gas_scale"):
-                        print(f"    {f['kind']:22s} p = {f['p_value']}")
+            wrong += bool(_wrong(kinds, expected))
     print()
     print(confusion_table(outcomes))
     print()

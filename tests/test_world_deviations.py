@@ -148,8 +148,11 @@ def test_duffing_and_nonlinear_damping_follow_the_steady_state_amplitude():
         f0s.append(f0)
     assert 0.1 < a_um < 10.0  # µm at 1 V: the effect is percent-level, as stated
     assert qs[1] < qs[0] < q_lin and f0s[1] > f0s[0]
-    probe.set_drive(4000.0, 0.0)  # a ring-down's record keeps the excitation's Q
-    assert dut.modes["drive"].q == qs[1]
+    for cut in (0.004, 0.0):  # a ring-down's record (an SR830 cuts to 4 mV) keeps the excitation's Q
+        probe.set_drive(4000.0, cut)
+        assert dut.modes["drive"].q == qs[1]
+    probe.set_drive(4000.0, 0.25)
+    assert dut.modes["drive"].q == pytest.approx(qs[0], rel=1e-3)  # (the device temperature moved a little)
 
 
 def test_sealed_gas_density_changes_with_temperature():

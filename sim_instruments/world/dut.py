@@ -23,6 +23,7 @@ PACKAGES = ("open", "sealed")
 TEMPERATURE_STEP_K = 1e-3  # re-evaluate f0 and Q past this device-temperature change (0.12 mHz at 4 kHz)
 Q_TEMPERATURE_STEP_K = 50e-3  # re-evaluate Q (the model) past this change
 PRESSURE_STEP = 1e-3  # ... or this relative change of the gas pressure
+RINGDOWN_CUT = 0.1  # a drive cut below this fraction of the drive level is a ring-down's, not a new level
 
 
 @dataclass(frozen=True)
@@ -144,9 +145,12 @@ class SimDut:
         return 1.0 / (1.0 / q_linear + self.form.amplitude_inverse_q(a))
 
     def set_drive_level(self, drive_v: float) -> None:
-        """The probe's drive changed: with an amplitude-dependent form, re-evaluate f0 and Q at once (a
-        drive of 0, a ring-down's record, keeps the last level: the Q of the excitation's amplitude)."""
-        if not self.form.amplitude_dependent or drive_v <= 0.0 or drive_v == self.drive_level_v:
+        """The probe's drive changed: with an amplitude-dependent form, re-evaluate f0 and Q at once. A drive
+        cut below a tenth of the level (a ring-down's record: the SR830 cuts to 4 mV, an analyser to 0) keeps
+        the level: the ring-down decays at the Q of the excitation's amplitude (quasi-static)."""
+        if not self.form.amplitude_dependent or drive_v == self.drive_level_v:
+            return
+        if drive_v < RINGDOWN_CUT * self.drive_level_v or drive_v <= 0.0:
             return
         self.drive_level_v = float(drive_v)
         if self._at is not None:

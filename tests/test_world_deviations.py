@@ -205,6 +205,9 @@ def test_bench_file_switches_and_overrides():
         ("spread = 2.0", "", "model_form.spread"),
         ("", "[duts.g.hidden]\nsqueeze_film_plates = -5", "hidden.squeeze_film_plates"),
         ("", "[duts.g.hidden]\ngas_shape_gap_factor = 0", "hidden.gas_shape_gap_factor"),
+        ("temperature_loss_inverse_q = 1e308", "", "model_form.temperature_loss_inverse_q"),
+        ("gas_density_per_k = -1e308", "", "model_form.gas_density_per_k"),
+        ("", "[duts.g.hidden]\nnonlinear_inverse_q_per_um2 = 1e308", "hidden.nonlinear_inverse_q_per_um2"),
     ],
 )
 def test_bad_model_form_fields_are_named(form, hidden, field):

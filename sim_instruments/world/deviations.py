@@ -55,6 +55,21 @@ MAGNITUDES = {
     "nonlinear_inverse_q_per_um2": 0.0,
     "gas_density_per_k": 0.0,
 }
+# Bounds on what a bench may ask for (|value| ≤): beyond them the world is no MEMS resonator.
+MAXIMA = {
+    "temperature_loss_inverse_q": 1e-2,
+    "temperature_loss_activation_ev": 5.0,
+    "temperature_loss_per_k": 1.0,
+    "squeeze_film_plates": 1e7,
+    "squeeze_film_length_m": 1e-2,
+    "squeeze_film_width_m": 1e-2,
+    "squeeze_film_gap_m": 1e-3,
+    "gas_shape_stokes_area_m2": 1e-3,
+    "gas_shape_gap_factor": 100.0,
+    "duffing_ppm_per_um2": 1e4,
+    "nonlinear_inverse_q_per_um2": 1e-2,
+    "gas_density_per_k": 0.1,
+}
 
 
 @dataclass(frozen=True)
@@ -97,12 +112,11 @@ class ModelForm:
                 kwargs[f.name] = table.boolean(f.name)
             elif f.name == "spread":
                 kwargs[f.name] = table.number(f.name, nonnegative=True, maximum=1.0)
-            elif f.name in ("duffing_ppm_per_um2", "gas_density_per_k"):
-                kwargs[f.name] = table.number(f.name)  # either sign: softening/stiffening, outgassing/getter
-            elif f.name == "gas_shape_gap_factor":
-                kwargs[f.name] = table.number(f.name, positive=True, maximum=100.0)
+            elif f.name in ("duffing_ppm_per_um2", "gas_density_per_k"):  # either sign: stiffening/softening,
+                top = MAXIMA[f.name]  # outgassing/getter
+                kwargs[f.name] = table.number(f.name, minimum=-top, maximum=top)
             else:
-                kwargs[f.name] = table.number(f.name, positive=True)
+                kwargs[f.name] = table.number(f.name, positive=True, maximum=MAXIMA[f.name])
         return cls(**kwargs)
 
 
@@ -168,6 +182,8 @@ class FormDeviations:
                 if (key == "gas_shape_gap_factor" and v <= 0) or (not signed and v < 0):
                     raise InputError(source, f"must be {'> 0' if key == 'gas_shape_gap_factor' else '>= 0'}",
                                      field=f"hidden.{key}")  # fmt: skip
+                if abs(v) > MAXIMA[key]:
+                    raise InputError(source, f"must be at most {MAXIMA[key]:g} in size", field=f"hidden.{key}")
                 out[key] = float(v)
         return replace(self, **out) if out else self
 

@@ -275,6 +275,7 @@ pressure_pa = [0.01, 5000.0]
 """
 
 
+@pytest.mark.slow
 def test_a_short_measured_run_names_amplitude_dependence_on_the_nonlinear_device_only(tmp_path):
     """Two open DUTs on one bench, one with Duffing stiffness and nonlinear damping: a pressure sweep at two
     drive levels, the report's findings from the run file."""

@@ -9,7 +9,12 @@ report group, as the paper's devices were measured sealed and then opened:
     plateau  the DUTs opened, on the vacuum plateau (0.05 Pa), at −40, 10, 60 °C
     pressure the DUTs opened at 20 °C, 0.05 … 3000 Pa (10 pressures)
 
-every point at two drive levels (0.25 and 1 V). Then the report's findings are read from the three run
+every point at two drive levels (0.25 and 1 V), each temperature held 600 s and f0 drifting less than
+0.1 ppm/min before the first point (`--hold-s`, `--drift-ppm-per-min`): with the protocols' default
+1 ppm/min a ring-down at Q ≈ 1.5e5 (a 60 s record) is read while f0 still chirps by 15 % of a linewidth, and
+its Q is off by up to 0.75 % with the sign of the drift, ~4× its stated σ, which the trend tests take for
+a temperature dependence (two of four trials without a deviation named one at 300 s / 1 ppm/min).
+Then the report's findings are read from the three run
 files (`labq.report.scoring.findings_of`, what `labq report` lists) and each DUT is one trial: the
 kinds it names with p < 0.01 are counted per injected case (`confusion_table`).
 
@@ -99,7 +104,7 @@ package = "sealed"
 [setpoints]
 temperature_c = [-40.0, -15.0, 10.0, 35.0, 60.0]
 [settle]
-temperature_hold_s = 300
+{settle}
 [measure]
 drive_v = {drives}
 """,
@@ -112,7 +117,7 @@ package = "open"
 temperature_c = [-40.0, 10.0, 60.0]
 pressure_pa = [0.05]
 [settle]
-temperature_hold_s = 300
+{settle}
 [measure]
 drive_v = {drives}
 """,
@@ -147,7 +152,7 @@ def bench_text(package: str, seed: int, form: str, duts: list[str]) -> str:
     return "".join(parts)
 
 
-def run_campaign(case: str, seed: int, n_duts: int, workdir: Path) -> dict[str, Any]:
+def run_campaign(case: str, seed: int, n_duts: int, workdir: Path, settle: str = "") -> dict[str, Any]:
     """The three runs of one case and seed, then the report's findings per DUT."""
     from labq.protocol import parse_protocol
     from labq.report.scoring import findings_of, named_kinds
@@ -161,7 +166,7 @@ def run_campaign(case: str, seed: int, n_duts: int, workdir: Path) -> dict[str, 
         package = "sealed" if name == "sealed" else "open"
         bench = workdir / f"bench_{package}.toml"
         bench.write_text(bench_text(package, seed, form, duts), encoding="utf-8")
-        protocol = parse_protocol(text.format(duts=duts, drives=DRIVES_V), f"{name}.toml")
+        protocol = parse_protocol(text.format(duts=duts, drives=DRIVES_V, settle=settle), f"{name}.toml")
         out = workdir / f"{name}.h5"
         if out.exists():
             out.unlink()
@@ -179,9 +184,9 @@ def run_campaign(case: str, seed: int, n_duts: int, workdir: Path) -> dict[str, 
     }
 
 
-def _job(args: tuple[str, int, int, str]) -> dict[str, Any]:
-    case, seed, n_duts, root = args
-    return run_campaign(case, seed, n_duts, Path(root) / f"{case}-{seed}")
+def _job(args: tuple[str, int, int, str, str]) -> dict[str, Any]:
+    case, seed, n_duts, root, settle = args
+    return run_campaign(case, seed, n_duts, Path(root) / f"{case}-{seed}", settle)
 
 
 def _wrong(kinds: list[str], expected: str | None) -> list[str]:
@@ -208,6 +213,8 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--keep", type=Path, default=None, help="keep the run files under this directory")
     ap.add_argument("--details", action="store_true", help="print every finding's p-value")
+    ap.add_argument("--hold-s", type=float, default=600.0, help="temperature hold before the first point")
+    ap.add_argument("--drift-ppm-per-min", type=float, default=0.1, help="f0 drift allowed before measuring")
     args = ap.parse_args()
 
     from labq.report.scoring import confusion_table
@@ -215,7 +222,8 @@ def main() -> None:
     start = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         root = str(args.keep or tmp)
-        jobs = [(c, s, args.duts, root) for s in args.seeds for c in args.cases]  # every case once first
+        settle = f"temperature_hold_s = {args.hold_s}\ndrift_ppm_per_min = {args.drift_ppm_per_min}"
+        jobs = [(c, s, args.duts, root, settle) for s in args.seeds for c in args.cases]  # every case once first
         results = []
         with ProcessPoolExecutor(max(1, args.jobs)) as pool:
             for future in as_completed([pool.submit(_job, j) for j in jobs]):

@@ -137,7 +137,7 @@ class FormDeviations:
     duffing_ppm_per_um2: float = 0.0
     nonlinear_inverse_q_per_um2: float = 0.0
     gas_density_per_k: float = 0.0
-    _devices: dict[int, Device] = field(default_factory=dict, compare=False, repr=False)
+    _devices: dict[int, Device] = field(default_factory=dict, init=False, compare=False, repr=False)  # per instance
 
     @classmethod
     def draw(cls, form: ModelForm, rng: np.random.Generator) -> FormDeviations:

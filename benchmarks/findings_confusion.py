@@ -152,13 +152,15 @@ def bench_text(package: str, seed: int, form: str, duts: list[str]) -> str:
     return "".join(parts)
 
 
-def run_campaign(case: str, seed: int, n_duts: int, workdir: Path, settle: str = "") -> dict[str, Any]:
+def run_campaign(
+    case: str, seed: int, n_duts: int, workdir: Path, settle: str = "", extra_form: str = ""
+) -> dict[str, Any]:
     """The three runs of one case and seed, then the report's findings per DUT."""
     from labq.protocol import parse_protocol
     from labq.report.scoring import findings_of, named_kinds
     from labq.runner.session import execute, prepare
 
-    form, _ = CASES[case]
+    form = CASES[case][0] + ("\n" + extra_form if extra_form else "")
     duts = dut_names(n_duts)
     workdir.mkdir(parents=True, exist_ok=True)
     runs, lab_s, wall = [], 0.0, time.perf_counter()
@@ -184,9 +186,9 @@ def run_campaign(case: str, seed: int, n_duts: int, workdir: Path, settle: str =
     }
 
 
-def _job(args: tuple[str, int, int, str, str]) -> dict[str, Any]:
-    case, seed, n_duts, root, settle = args
-    return run_campaign(case, seed, n_duts, Path(root) / f"{case}-{seed}", settle)
+def _job(args: tuple[str, int, int, str, str, str]) -> dict[str, Any]:
+    case, seed, n_duts, root, settle, extra_form = args
+    return run_campaign(case, seed, n_duts, Path(root) / f"{case}-{seed}", settle, extra_form)
 
 
 def _wrong(kinds: list[str], expected: str | None) -> list[str]:
@@ -215,6 +217,8 @@ def main() -> None:
     ap.add_argument("--details", action="store_true", help="print every finding's p-value")
     ap.add_argument("--hold-s", type=float, default=600.0, help="temperature hold before the first point")
     ap.add_argument("--drift-ppm-per-min", type=float, default=0.1, help="f0 drift allowed before measuring")
+    ap.add_argument("--form", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="more [simulation.model_form] lines, e.g. temperature_loss_inverse_q=5e-7")  # fmt: skip
     args = ap.parse_args()
 
     from labq.report.scoring import confusion_table
@@ -223,7 +227,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         root = str(args.keep or tmp)
         settle = f"temperature_hold_s = {args.hold_s}\ndrift_ppm_per_min = {args.drift_ppm_per_min}"
-        jobs = [(c, s, args.duts, root, settle) for s in args.seeds for c in args.cases]  # every case once first
+        extra_form = "\n".join(args.form)
+        jobs = [(c, s, args.duts, root, settle, extra_form) for s in args.seeds for c in args.cases]  # cases first
         results = []
         with ProcessPoolExecutor(max(1, args.jobs)) as pool:
             for future in as_completed([pool.submit(_job, j) for j in jobs]):

@@ -82,6 +82,47 @@ def sweep(
     return f, clean[None, :] + circular_noise(rng, (trials, points), truth.sigma), truth
 
 
+def sweep_order(points: int, order: str) -> np.ndarray:
+    """The grid indices in the order they are read: `up` (0..n−1), or `updown` (the even indices up, then
+    the odd ones down: two interleaved passes, as `labq.runner.measurement.measure_sweep` steps)."""
+    idx = np.arange(points)
+    if order == "up":
+        return idx
+    if order == "updown":
+        return np.r_[idx[0::2], idx[1::2][::-1]]
+    raise ValueError(f"order must be 'up' or 'updown', not {order!r}")
+
+
+def drifting_sweep(
+    *,
+    q: float,
+    snr: float,
+    points: int,
+    span_linewidths: float,
+    drift_linewidths: float,
+    order: str = "updown",
+    dwell_s: float = 1.0,
+    trials: int = 1,
+    f0_hz: float = 4000.0,
+    rng: np.random.Generator | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, SweepTruth]:
+    """A stepped sweep (each point read settled, `dwell_s` apart) while f0 moves linearly by
+    `drift_linewidths`·Γ from the first read to the last; truth.f0_hz is the centre at the mid time.
+
+    Returns (frequency_hz (n,) in read order, time_s (n,), response (trials, n), truth)."""
+    rng = rng or np.random.default_rng()
+    gamma = f0_hz / q
+    grid = f0_hz + np.linspace(-span_linewidths, span_linewidths, points) * gamma
+    f = grid[sweep_order(points, order)]
+    t = np.arange(points) * dwell_s
+    rate = drift_linewidths * gamma / max(t[-1], 1e-300)
+    centre = f0_hz + rate * (t - 0.5 * t[-1])
+    a = 1.0 * np.exp(0.3j)
+    truth = SweepTruth(f0_hz, q, complex(a), 0j, 0.0, abs(a) / snr)
+    clean = a / (1 + 2j * (f - centre) / gamma)
+    return f, t, clean[None, :] + circular_noise(rng, (trials, points), truth.sigma), truth
+
+
 def lorentzian_crlb_q(frequency_hz: np.ndarray, truth: SweepTruth) -> float:
     """σ_Q bound for the 8-parameter complex Lorentzian at the truth (white noise σ per quadrature)."""
     f = np.asarray(frequency_hz, dtype=float)
@@ -172,8 +213,13 @@ def ringdown(
     f0_hz: float = 4000.0,
     rng: np.random.Generator | None = None,
     filtered_noise: bool = False,
+    chirp_linewidths: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, RingdownTruth]:
     """`trials` noisy complex envelopes over record_taus·τ, demodulated at f0 − detuning.
+
+    `chirp_linewidths`: f0 moves linearly by this many linewidths Γ over the record (a device whose
+    temperature moves), f0 being the value at the cut; the chirp's phase π·ḟ·t² is applied after the
+    filter (exact without one, and within ~T/τ of exact with a filter T ≪ τ).
 
     The detuning is `detuning_taus`/(2π τ) (radians per τ); the envelope decays toward a constant of
     modulus `residual_fraction`·|a|; `time_constant_taus`·τ is the lock-in filter (None: no filter).
@@ -190,6 +236,9 @@ def ringdown(
     t = np.linspace(0.0, record_taus * tau, samples)
     lam = 1.0 / tau - 2j * math.pi * detuning
     clean = _lockin_filtered(t, complex(a + c0), complex(c0), lam, tc, filter_order)
+    if chirp_linewidths:
+        rate = chirp_linewidths * (f0_hz / q) / (record_taus * tau)
+        clean = c0 + (clean - c0) * np.exp(1j * math.pi * rate * t * t)
     truth = RingdownTruth(f0_hz, q, demod, complex(a), complex(c0), abs(a) / snr, tc, filter_order)
     if filtered_noise and tc:
         noise = lockin_noise(rng, (trials, samples), truth.sigma, float(t[1] - t[0]), tc, int(filter_order or 1))

@@ -86,6 +86,10 @@ SIMULATION = {
     "sensor_error": (0.0, 1e9),  # [from_s, to_s] on the lab clock: 30 years is beyond any run
     "overrange": (0.0, 1e9),
     "alarm_at_s": (0.0, 1e9),
+    # [simulation.model_form] (sim_instruments/world/deviations.py): the signed ones, stiffening or
+    # softening, outgassing or a getter (the module bounds every magnitude more tightly where it reads it)
+    "duffing_ppm_per_um2": (-1e4, 1e4),
+    "gas_density_per_k": (-0.1, 0.1),
 }
 SIMULATION_UNITS = {
     "probability": (0.0, 1.0),

@@ -15,6 +15,8 @@ FREQUENCY_HZ = (0.0, 1e10)  # to 10 GHz: above every probe labq drives (SR830 10
 DRIVE_V = (0.0, 10.0)  # the probes' sine outputs are at most 5 V rms (SR830); a MEMS drive needs far less
 Q_MAX = 1e10  # the best mechanical resonators reach ~1e9; a Q beyond is not a measurement
 TEMPERATURE_RATE_C_PER_MIN = (0.01, 100.0)  # 100 °C in a week to thermal-shock chambers (~60 °C/min)
+BOOST_GAIN_MAX = 100.0  # device-aware settling: a set point driven ahead by more than 100x the error oscillates
+BOOST_MAX_C = 200.0  # ... and never further than the span of any environmental chamber
 RATE_PER_MIN = (1e-6, 1e9)  # any other ramp limit: below it a step takes years, above it is no limit
 
 # Time

@@ -10,6 +10,7 @@ See `protocols/*.toml` for commented examples.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from dataclasses import asdict, dataclass, field
@@ -23,6 +24,8 @@ from labq.resources import File
 METHODS = ("auto", "ringdown", "sweep", "bandwidth", "both")  # both: a ring-down and a sweep
 PACKAGES = ("sealed", "open", "any")
 ON_FAULT = ("continue", "stop")
+MODES = ("step", "ramp")  # step: settle at each setpoint; ramp: measure while the chamber ramps across the range
+SETTLE_STRATEGIES = ("drift", "device", "soak")  # drift: today's air hold + f0 drift check (the default)
 
 
 @dataclass(frozen=True)
@@ -39,6 +42,15 @@ class Settle:
     pressure_hold_s: float = 60.0  # ... for this long
     pressure_timeout_s: float = 3600.0
     poll_s: float = 10.0  # how often conditions are read while waiting
+    # `settle = "soak"`: once the air is within tolerance, wait this long (no hold, no drift check)
+    soak_s: float = 1800.0
+    # `settle = "device"` (labq.runner.device_settle): the predicted device temperature within ±this ...
+    device_tolerance_c: float = 0.05
+    device_hold_s: float = 60.0  # ... for this long (then the f0 drift check as with "drift")
+    device_lag_s: float = 300.0  # prior of the package's thermal lag; learned online from each DUT's f0
+    boost_gain: float = 2.0  # chamber set point = target + gain x (target - predicted device temperature) ...
+    boost_max_c: float = 15.0  # ... at most this far from the target (and within the bench's limits)
+    boost_lead_s: float = 90.0  # ... the device temperature predicted this far ahead (the air loop's lag)
 
 
 @dataclass(frozen=True)
@@ -104,6 +116,9 @@ class Protocol:
     search: Search = field(default_factory=Search)
     temperature_limits_c: tuple[float, float] | None = None
     pressure_limits_pa: tuple[float, float] | None = None
+    mode: str = "step"  # MODES
+    settle_strategy: str = "drift"  # SETTLE_STRATEGIES
+    ramp_c_per_min: float = math.nan  # mode = "ramp": the chamber's ramp across the setpoints
 
     def plan(self) -> list[PlannedPoint]:
         temps = self.temperature_c or (math.nan,)
@@ -156,7 +171,9 @@ def parse_protocol(text: str, source: str) -> Protocol:
     root = Fields(parse_toml(text, source), source)
     root.reject_unknown(["protocol", "setpoints", "settle", "measure", "search", "limits"])
     head = root.table("protocol")
-    head.reject_unknown(["name", "description", "duts", "modes", "package", "repeats", "method", "on_fault"])
+    head.reject_unknown(
+        ["name", "description", "duts", "modes", "package", "repeats", "method", "on_fault", *CAMPAIGN_KEYS]
+    )
     duts = head.strings("duts")
     if not duts:
         raise head.error("duts", "must name at least one DUT of the bench")
@@ -187,6 +204,7 @@ def parse_protocol(text: str, source: str) -> Protocol:
 
     st = root.table("settle", {})
     st.reject_unknown(list(Settle.__dataclass_fields__))
+    campaign = _campaign(head, st, sp, temperature_c, pressure_pa)
     wait = {"nonnegative": True, "maximum": B.WAIT_MAX_S}  # a hold or a wait: 0 up to a week
     timeout = {"positive": True, "maximum": B.WAIT_MAX_S}
     settle = Settle(
@@ -202,6 +220,7 @@ def parse_protocol(text: str, source: str) -> Protocol:
         pressure_hold_s=st.number("pressure_hold_s", Settle.pressure_hold_s, **wait),
         pressure_timeout_s=st.number("pressure_timeout_s", Settle.pressure_timeout_s, **timeout),
         poll_s=st.number("poll_s", Settle.poll_s, positive=True, maximum=B.POLL_MAX_S),
+        **_device_settle(st),
     )
 
     ms = root.table("measure", {})
@@ -270,4 +289,48 @@ def parse_protocol(text: str, source: str) -> Protocol:
         search=search,
         temperature_limits_c=t_lim,
         pressure_limits_pa=p_lim,
+        **campaign,
     )
+
+
+CAMPAIGN_KEYS = ("mode", "settle", "ramp_c_per_min")
+
+
+def _campaign(
+    head: Fields, st: Fields, sp: Fields, temperature_c: tuple[float, ...] | None, pressure_pa: tuple[float, ...] | None
+) -> dict[str, object]:
+    """`[protocol] mode`, `settle` and `ramp_c_per_min`: how a temperature campaign moves the chamber."""
+    mode = head.string("mode", "step", choices=MODES)
+    strategy = head.string("settle", "drift", choices=SETTLE_STRATEGIES)
+    if strategy != "drift" and temperature_c is None:
+        raise head.error("settle", f"{strategy!r} settles a temperature: the protocol sets none")
+    rate = math.nan
+    if mode == "ramp":
+        if not head.has("ramp_c_per_min"):
+            raise head.error("ramp_c_per_min", "mode = 'ramp' needs a ramp rate (°C/min), e.g. 0.5")
+        rate = head.number("ramp_c_per_min", minimum=B.TEMPERATURE_RATE_C_PER_MIN[0],
+                           maximum=B.TEMPERATURE_RATE_C_PER_MIN[1])  # fmt: skip
+        if temperature_c is None or len(temperature_c) < 2:
+            raise sp.error("temperature_c", "mode = 'ramp' needs at least two temperatures (the ramp's points)")
+        steps = [b - a for a, b in itertools.pairwise(temperature_c)]
+        if not (all(d > 0 for d in steps) or all(d < 0 for d in steps)):
+            raise sp.error("temperature_c", "mode = 'ramp' needs temperatures in one direction (a ramp)")
+        if pressure_pa is not None and len(pressure_pa) > 1:
+            raise sp.error("pressure_pa", "mode = 'ramp' ramps the temperature at one pressure")
+    elif head.has("ramp_c_per_min"):
+        raise head.error("ramp_c_per_min", "is for mode = 'ramp'")
+    return {"mode": mode, "settle_strategy": strategy, "ramp_c_per_min": rate}
+
+
+def _device_settle(st: Fields) -> dict[str, float]:
+    """The `[settle]` keys of the soak and device-aware strategies, each against its bound."""
+    wait = {"nonnegative": True, "maximum": B.WAIT_MAX_S}
+    return {
+        "soak_s": st.number("soak_s", Settle.soak_s, **wait),
+        "device_tolerance_c": st.number("device_tolerance_c", Settle.device_tolerance_c, positive=True, maximum=100.0),
+        "device_hold_s": st.number("device_hold_s", Settle.device_hold_s, **wait),
+        "device_lag_s": st.number("device_lag_s", Settle.device_lag_s, minimum=1.0, maximum=B.WAIT_MAX_S),
+        "boost_gain": st.number("boost_gain", Settle.boost_gain, nonnegative=True, maximum=B.BOOST_GAIN_MAX),
+        "boost_max_c": st.number("boost_max_c", Settle.boost_max_c, nonnegative=True, maximum=B.BOOST_MAX_C),
+        "boost_lead_s": st.number("boost_lead_s", Settle.boost_lead_s, nonnegative=True, maximum=B.WAIT_MAX_S),
+    }

@@ -87,6 +87,8 @@ def _text(summary: dict) -> str:
         f"devices {', '.join(run['devices']) or '-'}, {run['sessions']} writer session(s)",
         f"  points: {run['points_stored']} stored of {run['points_planned']} planned ({counts})",
     ]
+    if run.get("lab_time_s") is not None:
+        lines.append(f"  lab time: {run['lab_time_s']:.0f} s (first command to last point)")
     if run["operator_note"]:
         lines.append(f"  note: {run['operator_note']}")
     for name, identity in run["instruments"].items():

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 from labq.errors import InstrumentAlarm, InstrumentError
 from labq.protocol import PlannedPoint, Protocol
+from labq.runner.campaign import Campaign
 from labq.runner.conditions import (
     Conditions,
     check_chamber,
@@ -89,6 +90,7 @@ class Runner:
         self.tracker = Tracker(wiring)
         self.wiring = wiring
         self.on_event = on_event or (lambda _e: None)
+        self.campaign = Campaign(bench, protocol, wiring, control)  # settling strategy, ramp, thermal lags
         self._temperature_set: float | None = None
         self._pressure_set: float | None = None
         self._temperature_flags: list[str] = []  # how the current temperature setpoint settled
@@ -179,13 +181,25 @@ class Runner:
 
     def _set_conditions(self, point: PlannedPoint) -> None:
         settle = self.protocol.settle
-        chamber, gauge = self.bench.chamber, self.bench.gauge
+        chamber, gauge = self.campaign.chamber, self.bench.gauge
         t, p = point.temperature_c_set, point.pressure_pa_set
         if not math.isnan(t) and t != self._temperature_set:
-            self._status(f"ramping chamber to {t:g} °C", "ramp")
-            chamber.set_setpoint_c(t)  # the driver ramps at the bench's limit and refuses what is outside it
-            self._status(f"settling at {t:g} °C", "settle")
-            self._temperature_flags = settle_temperature(chamber, t, settle, self.control)
+            if self.campaign.ramping:
+                self._status(f"ramp at {self.protocol.ramp_c_per_min:g} °C/min: toward {t:g} °C", "ramp")
+                self.campaign.follow_ramp(t)
+                self._temperature_flags = []
+            else:
+                self._status(f"ramping chamber to {t:g} °C", "ramp")
+                if self.campaign.active:
+                    self.campaign.move_to(t)  # the same ramp, read at every step (the air history)
+                else:
+                    chamber.set_setpoint_c(t)  # the driver ramps at the bench's limit, refuses what is outside it
+                self._status(f"settling at {t:g} °C ({self.protocol.settle_strategy})", "settle")
+                if self.protocol.settle_strategy == "drift":
+                    self._temperature_flags = settle_temperature(chamber, t, settle, self.control)
+                else:
+                    self._temperature_flags = self.campaign.settle(t)
+                self.campaign.settled_at(t)
             self._temperature_set = t
         if not math.isnan(p) and p != self._pressure_set:
             self._status(f"setting pressure to {p:.4g} Pa", "pressure")
@@ -202,8 +216,9 @@ class Runner:
         protocol, bench = self.protocol, self.bench
         probe = bench.probes[self.wiring[point.dut].probe]
         gauge = self._gauge_for(point)
-        before = read_conditions(bench.chamber, gauge, self.control)
+        before = read_conditions(self.campaign.chamber, gauge, self.control)
         temperature = before.temperature_c if math.isfinite(before.temperature_c) else point.temperature_c_set
+        temperature = self.campaign.tracking_temperature_c(point, temperature)  # the device's, where predicted
         pressure = self._conditions_pressure(point, before)
 
         estimate = self.tracker.predict(point.dut, point.mode, temperature, pressure)
@@ -233,14 +248,18 @@ class Runner:
             )
         flags += [f"fit: {f}" for f in primary.flags]
         lost = "peak_at_edge" in primary.flags or not (math.isfinite(primary.q) and primary.q > 0)
+        device = self.campaign.device_reading(point, measurement, lost)  # ramp: T from the point's own f0
         if lost:
             self.tracker.forget(point.dut, point.mode)
         else:
-            self.tracker.update(point.dut, point.mode, primary.f0_hz, primary.q, temperature, pressure)
+            at = device.temperature_c if math.isfinite(device.temperature_c) else temperature
+            self.tracker.update(point.dut, point.mode, primary.f0_hz, primary.q, at, pressure)
         temps = [c for c in (before.temperature_c, after.temperature_c) if math.isfinite(c)]
         pressures = [c for c in (before.pressure_pa, after.pressure_pa) if math.isfinite(c)]
         return PointRecord(
             **base,
+            device_temperature_c=device.temperature_c,
+            conditions=device.conditions,
             method=method,
             temperature_c=sum(temps) / len(temps) if temps else math.nan,
             pressure_pa=sum(pressures) / len(pressures) if pressures else math.nan,
@@ -262,6 +281,7 @@ class Runner:
         flags: list[str] = []
         key = point.temperature_c_set  # f0 follows the temperature: check it after each new temperature
         check_drift = not math.isnan(key) and key not in self._drift_checked and settle.drift_checks > 0
+        check_drift = check_drift and self.campaign.drift_check_wanted()
         previous: FrequencyReading | None = None
         excursions = 0
         drift_checks = 0
@@ -273,8 +293,9 @@ class Runner:
             measurement = measure_point(probe, method, estimate, self.protocol.measure)
             truth = _mean_truth(truth_before, self.bench.truth(point.dut, point.mode))  # during this measurement
             gauge = self._gauge_for(point)
-            after = read_conditions(bench.chamber, gauge, self.control)
+            after = read_conditions(self.campaign.chamber, gauge, self.control)
             check_chamber(bench.chamber)
+            self.campaign.saw(point, measurement)  # a drift check's reading teaches the lag model too
             target = point.pressure_pa_set
             if gauge is not None and math.isfinite(target) and not within(after, target, settle.pressure_tolerance):
                 excursions += 1

@@ -136,6 +136,7 @@ def run_summary(run: Run, *, verify: bool = False) -> dict[str, Any]:
         "points_stored": len(pts),
         "status_counts": counts,
         "sessions": len(run.sessions),
+        "lab_time_s": _json_value(lab_time_s(pts)),
         "integrity": {
             "summaries_checked": run.summaries_checked,  # False: a schema-1 file (no summary checksum)
             "traces_checked": verify,
@@ -143,10 +144,31 @@ def run_summary(run: Run, *, verify: bool = False) -> dict[str, Any]:
             "damaged": damaged,  # left out of the points (summary) or shown as damaged (traces)
         },
     }
-    keys = ("index", "device", "mode", "temperature_c_set", "temperature_c", "pressure_pa", "package",
+    keys = ("index", "device", "mode", "temperature_c_set", "temperature_c", "device_temperature_c", "pressure_pa",
+            "package",
             "method", "f0_hz", "q", "q_sigma", "status")
     points = [{k: _json_value(rec[k]) for k in keys} for rec in pts.to_dict("records")]
     return {"run": head, "points": points}
+
+
+def lab_time_s(points: Any) -> float:
+    """Lab seconds from the first command to the last point stored, summed over the run's sessions.
+
+    Points are taken in the order stored; a point that starts before the one stored before it began
+    (the clock of a resumed session starts again) opens a new session. NaN without a timed point."""
+    total, first, last, previous_start = 0.0, math.nan, math.nan, -math.inf
+    for start, end in zip(points["time_start_s"].tolist(), points["time_end_s"].tolist(), strict=True):
+        if not (math.isfinite(start) and math.isfinite(end)):
+            continue
+        if start < previous_start:  # a new session: close the one before
+            total += last - first
+            first = last = math.nan
+        first = start if math.isnan(first) else first
+        last = end if math.isnan(last) else max(last, end)
+        previous_start = start
+    if math.isnan(first):
+        return total if total else math.nan
+    return total + (last - first)
 
 
 def _json_value(value: Any) -> Any:

@@ -1,0 +1,179 @@
+"""What a temperature campaign adds to the runner: the settling strategy, the continuous ramp and the
+thermal lag of every DUT, learned from its own f0 (`labq.runner.thermal_lag`).
+
+The runner asks it to settle a new temperature (`settle`), to follow the ramp to the next slot
+(`follow_ramp`), which temperature to track a resonance at (`tracking_temperature_c`), and, after each
+measurement, lets it learn (`saw`) and say the device temperature to store (`device_reading`). With
+`settle = "drift"` and `mode = "step"` (the defaults) it changes nothing the runner did before.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from labq.protocol import PlannedPoint, Protocol
+from labq.runner.control import Control
+from labq.runner.device_settle import bounded_setpoint, settle_device, soak
+from labq.runner.measurement import Measurement
+from labq.runner.ramp import RampSchedule, follow_ramp
+from labq.runner.thermal_lag import AirHistory, LagModel, RecordingChamber
+
+if TYPE_CHECKING:
+    from labq.limits import Limits
+    from labq.runner.tracking import Wiring
+
+
+@dataclass(frozen=True)
+class DeviceReading:
+    """The device temperature a point is stored with (NaN: the chamber's reading stands) and its extras."""
+
+    temperature_c: float = math.nan
+    conditions: dict[str, float] = field(default_factory=dict)
+
+
+class Campaign:
+    def __init__(self, bench: Any, protocol: Protocol, wiring: dict[str, Wiring], control: Control) -> None:
+        from labq.model import resonance_frequency_hz
+
+        self.protocol, self.control = protocol, control
+        self.air = AirHistory()
+        chamber = bench.chamber
+        self.chamber = RecordingChamber(chamber, self.air, control.clock.now) if chamber is not None else None
+        self.limits: Limits | None = getattr(chamber, "limits", {}).get("temperature_c") if chamber else None
+        self.lags: dict[tuple[str, str], LagModel] = {}
+        for dut in protocol.duts:
+            for mode in protocol.modes:
+                device = wiring[dut].device
+                model = (lambda d, m: lambda t: resonance_frequency_hz(d, m, t))(device, mode)
+                self.lags[(dut, mode)] = LagModel(self.air, model, protocol.settle.device_lag_s)
+        self.ramp: RampSchedule | None = None
+        self._slot_started_s = math.nan
+        self._ramp_from_c = math.nan  # where the ramp starts (the settled first temperature)
+        self._ahead_s = 0.0
+
+    @property
+    def active(self) -> bool:
+        """Anything beyond today's behaviour (a drift settle at stepped temperatures)?"""
+        return self.protocol.mode == "ramp" or self.protocol.settle_strategy != "drift"
+
+    # ---- settling and the ramp -----------------------------------------------------------------------
+    def move_to(self, target_c: float) -> None:
+        """Walk the set point to `target_c` at the bench's ramp limit, a step per `poll_s`, reading the air at
+        each (so the lag model sees the whole ramp); device-aware settling walks it there itself."""
+        if self.limits is not None:
+            self.limits.check(target_c, "chamber")  # refused before the chamber moves, as by its driver
+        self.chamber.read_temperature_c()  # the start, at rest
+        if self.protocol.settle_strategy == "device":
+            return
+        poll_s = self.protocol.settle.poll_s
+        setpoint = self.chamber.read_setpoint_c()
+        while abs(setpoint - target_c) > 1e-9:
+            setpoint = bounded_setpoint(target_c, setpoint, poll_s, self.limits, None)
+            started = self.control.clock.now()
+            self.chamber.set_setpoint_c(setpoint)
+            self.control.wait(poll_s - (self.control.clock.now() - started))
+            self.chamber.read_temperature_c()
+
+    def settle(self, target_c: float) -> list[str]:
+        """Settle at `target_c` by the protocol's strategy ("soak" or "device")."""
+        settle = self.protocol.settle
+        if self.protocol.settle_strategy == "soak":
+            return soak(self.chamber, target_c, settle, self.control)
+        return settle_device(self.chamber, target_c, settle, self.control, self._predict_all,
+                             limits=self.limits, window=self.protocol.temperature_limits_c)  # fmt: skip
+
+    def _predict_all(self, time_s: float) -> list[float]:
+        return [lag.predict_c(time_s) for lag in self.lags.values()]
+
+    def settled_at(self, temperature_c: float) -> None:
+        """A temperature settled: in ramp mode the ramp starts from here once its points are measured."""
+        if self.protocol.mode == "ramp" and self.ramp is None and self.protocol.temperature_c:
+            self._ramp_from_c = temperature_c
+
+    @property
+    def ramping(self) -> bool:
+        """Ramp mode, past the settled start (the first temperature of this session)."""
+        return math.isfinite(self._ramp_from_c)
+
+    def follow_ramp(self, slot_c: float) -> None:
+        """Ramp on until the reference reaches `slot_c`; the set point kept ahead by half the last slot's
+        time (the ramp's clock starts when the settled start's points are measured)."""
+        now = self.control.clock.now()
+        if self.ramp is None:
+            end = self.protocol.temperature_c[-1] if self.protocol.temperature_c else slot_c
+            self.ramp = RampSchedule(self._ramp_from_c, end, self.protocol.ramp_c_per_min, now)
+        elif math.isfinite(self._slot_started_s):
+            self._ahead_s = min(max(now - self._slot_started_s, 0.0), 600.0) / 2
+        follow_ramp(self.chamber, self.ramp, slot_c, self.control, self.protocol.settle.poll_s, self._ahead_s)
+        self._slot_started_s = self.control.clock.now()
+
+    def drift_check_wanted(self) -> bool:
+        """The f0 drift check after a new temperature: not after a soak, not while ramping."""
+        return self.protocol.settle_strategy != "soak" and self.ramp is None
+
+    # ---- the device temperature ---------------------------------------------------------------------
+    def tracking_temperature_c(self, point: PlannedPoint, air_c: float) -> float:
+        """Where to expect the resonance: at the predicted device temperature when the air runs ahead of
+        the device (boost or ramp), else at the chamber's reading (today's behaviour)."""
+        lag = self.lags.get((point.dut, point.mode))
+        if not self.active or lag is None:
+            return air_c
+        predicted = lag.predict_c(self.control.clock.now())
+        return predicted if math.isfinite(predicted) else air_c
+
+    def saw(self, point: PlannedPoint, measurement: Measurement) -> None:
+        """A measurement's f0 teaches the DUT's lag model (a lost or failed fit teaches nothing)."""
+        lag = self.lags.get((point.dut, point.mode))
+        primary = measurement.primary
+        if lag is None or primary is None or "peak_at_edge" in primary.flags:
+            return
+        if not (math.isfinite(primary.q) and primary.q > 0):
+            return
+        lag.observe(observation_time_s(measurement, self.control.clock.now()), primary.f0_hz, primary.f0_sigma_hz)
+
+    def device_reading(self, point: PlannedPoint, measurement: Measurement, lost: bool) -> DeviceReading:
+        """Ramp mode: the device temperature the point's own f0 says (and its σ); else NaN."""
+        lag = self.lags.get((point.dut, point.mode))
+        primary = measurement.primary
+        if lag is None or not self.active or primary is None:
+            return DeviceReading()
+        at = observation_time_s(measurement, self.control.clock.now())
+        predicted = lag.predict_c(at)
+        extras = {"device_temperature_predicted_c": predicted, "thermal_lag_s": lag.tau_s}
+        if self.protocol.mode != "ramp" or lost:
+            return DeviceReading(math.nan, extras)
+        temperature, sigma = lag.infer_c(primary.f0_hz, primary.f0_sigma_hz, predicted)
+        if not (math.isfinite(temperature) and math.isfinite(sigma)):
+            return DeviceReading(math.nan, extras)
+        start, end = measurement_span_s(measurement, at)
+        moved = abs(lag.predict_c(end) - lag.predict_c(start))  # the device moves during the record ...
+        sigma = math.hypot(sigma, moved / math.sqrt(12.0))  # ... : its temperature is a range, not a value
+        return DeviceReading(temperature, {**extras, "device_temperature_sigma_c": sigma})
+
+
+def measurement_span_s(measurement: Measurement, at_s: float) -> tuple[float, float]:
+    """The clock times a measurement's data span (a ring-down's record, a sweep's readings)."""
+    ring, sweep = measurement.ringdown, measurement.frequency_response
+    if ring is not None and len(ring.time_s):
+        return ring.drive_off_time_s, ring.drive_off_time_s + float(ring.time_s[-1])
+    if sweep is not None and len(sweep.time_s):
+        return float(np.min(sweep.time_s)), float(np.max(sweep.time_s))
+    return at_s, at_s
+
+
+def observation_time_s(measurement: Measurement, end_s: float) -> float:
+    """When a measurement's f0 applies: a ring-down's first decay time after the drive was cut (where most
+    of its signal is), a sweep's mean reading time, else the measurement's end."""
+    ring, sweep = measurement.ringdown, measurement.frequency_response
+    primary = measurement.primary
+    if ring is not None and primary is not None and math.isfinite(primary.q) and primary.q > 0:
+        tau = primary.q / (math.pi * primary.f0_hz)
+        length = float(ring.time_s[-1]) if len(ring.time_s) else tau
+        return ring.drive_off_time_s + min(tau, length / 2)
+    if sweep is not None and len(sweep.time_s):
+        return float(np.mean(sweep.time_s))
+    return end_s

@@ -18,12 +18,13 @@ import numpy as np
 from labq.protocol import PlannedPoint, Protocol
 from labq.runner.control import Control
 from labq.runner.device_settle import bounded_setpoint, settle_device, soak
-from labq.runner.measurement import Measurement
-from labq.runner.ramp import RampSchedule, follow_ramp
+from labq.runner.measurement import Estimate, Measurement, measure_point
+from labq.runner.ramp import RampSchedule, follow_ramp, measure_ringdown_chirped
 from labq.runner.thermal_lag import AirHistory, LagModel, RecordingChamber
 
 if TYPE_CHECKING:
     from labq.limits import Limits
+    from labq.roles import ResonanceProbe
     from labq.runner.tracking import Wiring
 
 
@@ -125,6 +126,17 @@ class Campaign:
         predicted = lag.predict_c(self.control.clock.now())
         return predicted if math.isfinite(predicted) else air_c
 
+    def measure(self, point: PlannedPoint, probe: ResonanceProbe, method: str, estimate: Estimate) -> Measurement:
+        """`measure_point`; on the ramp a ring-down is de-chirped by the f0 rate the lag model predicts."""
+        lag = self.lags.get((point.dut, point.mode))
+        if self.ramp is None or method != "ringdown" or lag is None:
+            return measure_point(probe, method, estimate, self.protocol.measure)
+
+        def chirp(time_s: float) -> float:
+            return lag.slope_hz_per_k(lag.predict_c(time_s)) * lag.rate_c_per_s(time_s)
+
+        return measure_ringdown_chirped(probe, estimate, self.protocol.measure, chirp)
+
     def saw(self, point: PlannedPoint, measurement: Measurement) -> None:
         """A measurement's f0 teaches the DUT's lag model (a lost or failed fit teaches nothing)."""
         lag = self.lags.get((point.dut, point.mode))
@@ -170,6 +182,8 @@ def observation_time_s(measurement: Measurement, end_s: float) -> float:
     of its signal is), a sweep's mean reading time, else the measurement's end."""
     ring, sweep = measurement.ringdown, measurement.frequency_response
     primary = measurement.primary
+    if ring is not None and primary is not None and "dechirp_hz_per_s" in (primary.extra or {}):
+        return ring.drive_off_time_s  # a de-chirped fit's f0 is the one at the drive cut
     if ring is not None and primary is not None and math.isfinite(primary.q) and primary.q > 0:
         tau = primary.q / (math.pi * primary.f0_hz)
         length = float(ring.time_s[-1]) if len(ring.time_s) else tau

@@ -28,7 +28,7 @@ from labq.runner.conditions import (
     within,
 )
 from labq.runner.control import Control, RunStopped
-from labq.runner.measurement import Estimate, Measurement, choose_method, measure_point, search_peak
+from labq.runner.measurement import Estimate, Measurement, choose_method, search_peak
 from labq.runner.tracking import Tracker, Wiring
 from labq.store.records import PointRecord
 
@@ -290,7 +290,7 @@ class Runner:
             self._status(f"{point.dut}/{point.mode}: {phase} at {point.drive_v:g} V drive", phase)
             t0 = self.control.clock.now()
             truth_before = self.bench.truth(point.dut, point.mode)
-            measurement = measure_point(probe, method, estimate, self.protocol.measure)
+            measurement = self.campaign.measure(point, probe, method, estimate)  # on a ramp: de-chirped
             truth = _mean_truth(truth_before, self.bench.truth(point.dut, point.mode))  # during this measurement
             gauge = self._gauge_for(point)
             after = read_conditions(self.campaign.chamber, gauge, self.control)

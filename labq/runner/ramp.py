@@ -10,10 +10,15 @@ poll's worth of ramp, so the air follows the reference smoothly and the bench's 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
-from labq.roles import TemperatureChamber
+from labq.fit import FitError
+from labq.protocol import Measure
+from labq.roles import ResonanceProbe, TemperatureChamber
+from labq.runner.chirp_fit import fit_ringdown_chirped
 from labq.runner.control import Control
+from labq.runner.measurement import Estimate, Measurement, ringdown_settings
 
 
 @dataclass
@@ -60,3 +65,38 @@ def follow_ramp(
     wanted = ramp.reference_c(clock.now() + max(ahead_s, 0.0))
     if math.isfinite(wanted):
         chamber.set_setpoint_c(wanted)
+
+
+def measure_ringdown_chirped(
+    probe: ResonanceProbe, estimate: Estimate, measure: Measure, chirp_hz_per_s: Callable[[float], float]
+) -> Measurement:
+    """A ring-down while f0 moves linearly: the envelope de-chirped by the predicted rate before the fit.
+
+    While the package warms at dT/dt, f0 moves at β = df0/dT · dT/dt and the free decay's phase gains
+    π·β·t² (1.6 rad over a 5τ record at 0.8 °C/min here), which a constant-detuning fit turns into a biased
+    Q. `chirp_hz_per_s(drive_off_time_s)` predicts β from the lag model and `fit_ringdown_chirped` fits
+    with it; the fit's f0 is then f0 at the drive cut. The raw trace is stored; the fit records β as
+    `extra["dechirp_hz_per_s"]` (`measure_ringdown`'s two attempts, with that fit).
+    """
+    out = Measurement("ringdown")
+    for attempt in range(2):
+        s = ringdown_settings(estimate, measure)
+        trace = probe.ringdown(estimate.f0_hz, excite_s=s["excite_s"], record_s=s["record_s"],
+                               time_constant_s=s["time_constant_s"], sample_rate_hz=s["sample_rate_hz"])  # fmt: skip
+        beta = chirp_hz_per_s(trace.drive_off_time_s)
+        beta = beta if math.isfinite(beta) else 0.0
+        try:
+            fit = fit_ringdown_chirped(
+                trace.time_s, trace.envelope, trace.demod_hz, beta,
+                time_constant_s=trace.time_constant_s, filter_order=trace.filter_order,
+            )  # fmt: skip
+        except FitError as exc:
+            out.ringdown, out.fits = trace, []
+            out.flags.append(f"ring-down fit failed: {exc}")
+            break
+        out.ringdown, out.fits = trace, [fit]
+        if attempt == 0 and math.isfinite(fit.q) and fit.q > 0 and abs(fit.f0_hz - estimate.f0_hz) > fit.f0_hz / fit.q:
+            estimate = Estimate(fit.f0_hz, fit.q)  # driven off resonance: too little amplitude; again at f0
+            continue
+        break
+    return out

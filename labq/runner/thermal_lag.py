@@ -115,6 +115,18 @@ class LagModel:
         (on the chamber sensor's scale)."""
         return float(self.air.device_c(time_s)[self._tau_index()])
 
+    def rate_c_per_s(self, time_s: float) -> float:
+        """How fast the device temperature moves at `time_s`: (air - device)/τ, the air as last read."""
+        if not len(self.air):
+            return math.nan
+        k = max(int(np.searchsorted(self.air.times_s, time_s, side="right")) - 1, 0)
+        return (self.air.air_c[k] - self.predict_c(time_s)) / self.tau_s
+
+    def slope_hz_per_k(self, temperature_c: float) -> float:
+        """df0/dT of the device's learned f0(T) at `temperature_c`."""
+        cal = self.calibration or Calibration(self.tau_s, 0.0, 0.0, np.zeros((2, 2)), 0)
+        return (self._curve(temperature_c + 0.01, cal) - self._curve(temperature_c - 0.01, cal)) / 0.02
+
     def observe(self, time_s: float, f0_hz: float, f0_sigma_hz: float) -> None:
         """One measured f0 (at the record's weighted time); refits τ, c0 and c1."""
         if not (math.isfinite(time_s) and math.isfinite(f0_hz) and f0_hz > 0) or not len(self.air):

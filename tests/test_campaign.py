@@ -66,7 +66,7 @@ def test_device_aware_settling_reaches_the_device_target_sooner(tmp_path):
     assert 100.0 < conditions["thermal_lag_s"] < 900.0
 
 
-def test_ramp_points_store_the_device_temperature_from_f0_within_its_sigma(tmp_path):
+def test_ramp_points_store_the_device_temperature_from_f0_within_its_sigma(tmp_path, run_cli):
     head = 'mode = "ramp"\nramp_c_per_min = 0.8\nsettle = "device"'
     r = run(tmp_path, protocol(head, "device_lag_s = 300", "{ start = 22, stop = 30, step = 1 }"), "ramp")
     points = r.points
@@ -84,6 +84,12 @@ def test_ramp_points_store_the_device_temperature_from_f0_within_its_sigma(tmp_p
     # the air ran ahead of the package, as a ramp makes it: the f0, not the chamber, says where the device was
     ramped = points[points["temperature_c_set"] > 24]
     assert (ramped["temperature_c"] - ramped["device_temperature_c"]).min() > 1.0
+    # labq report models each point at its device temperature, not at the air's
+    code, _, err = run_cli("report", r.path, "--json", tmp_path / "report.json", "--quiet")
+    assert code == 0, err
+    rows = json.loads((tmp_path / "report.json").read_text())["points"]
+    reported = sorted(row["temperature_c"] for row in rows)
+    assert reported == pytest.approx(sorted(points["device_temperature_c"]), abs=1e-9)
 
 
 def test_show_json_reports_the_lab_time(tmp_path, run_cli):

@@ -231,7 +231,8 @@ def read_run(path: str | Path, *, device: Device | None = None, include_flagged:
 
     `device` models every point (key ""); without it each device under test is modelled with the device
     file recorded in the run. `q_sigma` is the fit's (already scaled by its residual variance). The
-    prediction uses the measured chamber temperature (`temperature_c`) and the gauge's pressure (the
+    prediction uses the device temperature where the run inferred it (a ramp's `device_temperature_c`),
+    else the measured chamber temperature (`temperature_c`), and the gauge's pressure (the
     setpoint where the gauge was underrange, noted on the point); a sealed device's gas is its package's,
     at `labq.model.sealing_pressure_pa` (the recorded bench's, else the device file's). Failed points,
     points without a Q and points without a measured temperature (or, open, pressure) are skipped
@@ -283,7 +284,7 @@ def read_run(path: str | Path, *, device: Device | None = None, include_flagged:
         len(df),
         device=devices,
         mode=df["mode"].astype(str).to_numpy(dtype=object),
-        temperature_c=df["temperature_c"].to_numpy(dtype=float, copy=True),
+        temperature_c=_device_or_chamber_c(df),
         temperature_c_set=df["temperature_c_set"].to_numpy(dtype=float),
         pressure_pa=pressure_pa,
         package=package,
@@ -297,6 +298,15 @@ def read_run(path: str | Path, *, device: Device | None = None, include_flagged:
     )
     truth = _truth_by_device(run.truth_table, df)
     return RunPoints(table, models, truth, int(n_all - len(df)) + len(run.damaged))  # damaged: left out
+
+
+def _device_or_chamber_c(df: Any) -> np.ndarray:
+    """The device temperature where the run knows it (a ramp's, from the point's own f0), else the chamber's."""
+    chamber = df["temperature_c"].to_numpy(dtype=float, copy=True)
+    if "device_temperature_c" not in df:
+        return chamber
+    device = df["device_temperature_c"].to_numpy(dtype=float)
+    return np.where(np.isfinite(device), device, chamber)
 
 
 def _bench_sealing_pressures(bench_text: str, source: str) -> dict[str, float | None]:

@@ -16,6 +16,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from labq import bounds as B
+from labq.adaptive.spec import AdaptiveSpec, parse_adaptive
 from labq.config import Fields, parse_toml, read_text
 from labq.ranges import RangeError, range_from_toml
 from labq.resources import File
@@ -104,8 +105,11 @@ class Protocol:
     search: Search = field(default_factory=Search)
     temperature_limits_c: tuple[float, float] | None = None
     pressure_limits_pa: tuple[float, float] | None = None
+    adaptive: AdaptiveSpec | None = None  # `[adaptive]`: the setpoints are candidates, chosen as the run goes
 
     def plan(self) -> list[PlannedPoint]:
+        if self.adaptive is not None:
+            return []  # decided point by point during the run (labq.runner.adaptive)
         temps = self.temperature_c or (math.nan,)
         pressures = self.pressure_pa or (math.nan,)
         points: list[PlannedPoint] = []
@@ -154,7 +158,7 @@ def load_protocol(path: str | Path | File) -> Protocol:
 def parse_protocol(text: str, source: str) -> Protocol:
     """Check a protocol's text; every problem raises one `InputError` naming `source` and the field."""
     root = Fields(parse_toml(text, source), source)
-    root.reject_unknown(["protocol", "setpoints", "settle", "measure", "search", "limits"])
+    root.reject_unknown(["protocol", "setpoints", "settle", "measure", "search", "limits", "adaptive"])
     head = root.table("protocol")
     head.reject_unknown(["name", "description", "duts", "modes", "package", "repeats", "method", "on_fault"])
     duts = head.strings("duts")
@@ -270,4 +274,5 @@ def parse_protocol(text: str, source: str) -> Protocol:
         search=search,
         temperature_limits_c=t_lim,
         pressure_limits_pa=p_lim,
+        adaptive=parse_adaptive(root.table("adaptive")) if root.has("adaptive") else None,
     )

@@ -71,12 +71,29 @@ def _default_out(name: str) -> Path:
 
 def _print_plan(prepared: Any, estimate_s: float) -> None:
     protocol = prepared.protocol
+    if protocol.adaptive is not None:
+        _print_choices(prepared)
+        return
     typer.echo(f"protocol {protocol.name}: {len(prepared.plan)} points on {prepared.bench_spec.path}")
     for point in prepared.plan:
         t = "" if math.isnan(point.temperature_c_set) else f"{point.temperature_c_set:g} °C "
         p = "" if math.isnan(point.pressure_pa_set) else f"{point.pressure_pa_set:.4g} Pa "
         typer.echo(f"  {point.index:4d}  {point.dut}/{point.mode}  {t}{p}drive {point.drive_v:g} V  {point.method}")
     typer.echo(f"estimated lab time: {_lab_time(estimate_s)} ({estimate_s:.0f} s)")
+
+
+def _print_choices(prepared: Any) -> None:
+    """An adaptive protocol's first choices, each point taken as measured at the current estimate."""
+    from labq.runner.adaptive import preview
+
+    protocol, spec = prepared.protocol, prepared.protocol.adaptive
+    targets = ", ".join(f"{t.parameter} σ ≤ {t.text()}" for t in spec.targets)
+    typer.echo(f"protocol {protocol.name}: adaptive, {len(protocol.duts)} DUT(s), targets {targets}, "
+               f"budget {_lab_time(spec.budget_s)} on {prepared.bench_spec.path}")  # fmt: skip
+    typer.echo("first choices (predicted: each point taken as measured with its expected σ, so only the "
+               "uncertainties move):")  # fmt: skip
+    for decision in preview(prepared.protocol, prepared.bench_spec, prepared.wiring):
+        typer.echo(f"  {decision['n']:3d}  {decision['kind']:<5} {decision['why']}")
 
 
 def notify_command(text: str | None) -> list[str] | None:
@@ -138,6 +155,8 @@ def _execute(prepared: Any, out: Path, writer: Any, quiet: bool, note: str, noti
         f"{out}: {summary.completed} point(s) measured this session ({summary.flagged} flagged, "
         f"{summary.failed} failed), {_lab_time(summary.lab_time_s)} lab time"
     )
+    if summary.adaptive_stop:
+        typer.echo(f"{out}: adaptive campaign stopped: {summary.adaptive_stop}")
     for failure in summary.unsafe:
         typer.echo(f"labq: WARNING: not in its safe state: {failure}", err=True)
     if summary.stopped:

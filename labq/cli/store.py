@@ -25,12 +25,20 @@ def show(run_file: Path = RunFileArg, as_json: bool = JsonOpt, verify: bool = Ve
     import json
 
     from labq.store import open_run, run_summary
+    from labq.store.decisions import read_decisions
 
     summary = run_summary(open_run(run_file), verify=verify)
+    decisions, damaged_decisions = read_decisions(run_file)
     if as_json:
+        if decisions or damaged_decisions:
+            summary["decisions"] = json.loads(json.dumps(decisions, allow_nan=True).replace("NaN", "null"))
         typer.echo(json.dumps(summary, indent=2, ensure_ascii=False, allow_nan=False))
     else:
         typer.echo(_printable(_text(summary)))
+        if decisions:
+            typer.echo(_printable(_decisions_text(decisions)))
+    for line in damaged_decisions:
+        typer.echo(f"labq: {run_file}: DAMAGED: {line}", err=True)
     for line in _integrity_warnings(summary["run"]):
         typer.echo(f"labq: {run_file}: {line}", err=True)
     if summary["run"]["integrity"]["damaged"]:
@@ -102,6 +110,21 @@ def _text(summary: dict) -> str:
                 f"{p['method']:<12.12} {_num(p['f0_hz'], '.3f'):>14} {_num(p['q'], '.5g'):>10} "
                 f"{_num(p['q_sigma'], '.3g'):>9}  {p['status']}"
             )
+    return "\n".join(lines)
+
+
+def _decisions_text(decisions: list[dict]) -> str:
+    """An adaptive run's decisions: one line each (the choice or the stop, and why), then the last estimate."""
+    lines = ["", f"adaptive decisions ({len(decisions)}):"]
+    for d in decisions:
+        points = ", ".join(str(p["index"]) for p in d.get("points", []))
+        scored = f" [{len(d.get('candidates', []))} candidates scored; points {points}]" if d["kind"] == "point" else ""
+        lines.append(f"  {d['n']:4d} {d['kind']:<5} after {d['spent_s']:8.0f} s lab time: {d['why']}{scored}")
+    lines.append("  estimate at the last decision:")
+    for device, params in decisions[-1].get("estimate", {}).items():
+        for name, e in params.items():
+            target = f", target σ {e['target_sigma']:.3g} ({'met' if e['met'] else 'not met'})" if "met" in e else ""
+            lines.append(f"    {device} {name} = {e['value']:.6g} ± {e['sigma']:.3g}{target}")
     return "\n".join(lines)
 
 

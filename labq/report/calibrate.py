@@ -89,6 +89,7 @@ class LogQFit:
     chi2_red: float
     sigma_from: str
     ok: bool
+    covariance: np.ndarray | None = None  # of the parameters in `parameters` order, scaled like `sigmas`
 
 
 def calibrated_q(
@@ -117,40 +118,48 @@ def fit_log_q(
     inverse_air: np.ndarray,
     parameters: Sequence[str],
     air_prior_sigma: float | None = None,
+    terms: Mapping[str, np.ndarray] | None = None,
 ) -> LogQFit:
-    """Fit log q = −log(inverse_intrinsic + s·inverse_air + x) for the named parameters (others at 0, 1).
+    """Fit log q = −log(inverse_intrinsic + s·inverse_air + x + Σ θ_k·terms[k]) for the named parameters
+    (others at 0, 1; a named `terms` parameter starts at 0).
 
     `sigma_log` None: unit weights and uncertainties from the scatter. `air_prior_sigma`: a Gaussian
     prior s = 1 ± air_prior_sigma (the model's gas damping is known to that tolerance), one pseudo-point
-    that keeps x and s apart where the data alone cannot (every point air-dominated).
+    that keeps x and s apart where the data alone cannot (every point air-dominated). `terms`: further
+    losses linear in their parameter, e.g. a temperature coefficient of the extra loss, `T − T_ref`.
     """
     from scipy.optimize import least_squares
 
     params = tuple(parameters)
+    terms = {k: v for k, v in (terms or {}).items() if k in params}
     prior = air_prior_sigma if (air_prior_sigma and "air_scale" in params and sigma_log is not None) else None
     weights = np.ones_like(q) if sigma_log is None else 1.0 / sigma_log
     scale = float(np.median(inverse_intrinsic + inverse_air))  # x in units of the typical 1/Q
 
-    def unpack(p: np.ndarray) -> tuple[float, float]:
+    def unpack(p: np.ndarray) -> tuple[float, float, np.ndarray | float]:
         values = dict(zip(params, p, strict=True))
-        return values.get("extra_inverse_q", 0.0) * scale, values.get("air_scale", 1.0)
+        more = sum((values[k] * scale * column for k, column in terms.items()), 0.0)
+        return values.get("extra_inverse_q", 0.0) * scale, values.get("air_scale", 1.0), more
+
+    def total_of(p: np.ndarray) -> tuple[float, np.ndarray]:
+        x, s, more = unpack(p)
+        return s, np.maximum(inverse_intrinsic + s * inverse_air + x + more, 1e-300)
 
     def residual(p: np.ndarray) -> np.ndarray:
-        x, s = unpack(p)
-        total = np.maximum(inverse_intrinsic + s * inverse_air + x, 1e-300)
+        s, total = total_of(p)
         r = (np.log(q) + np.log(total)) * weights
         return r if prior is None else np.append(r, (s - 1.0) / prior)
 
     def jacobian(p: np.ndarray) -> np.ndarray:
-        x, s = unpack(p)
-        total = np.maximum(inverse_intrinsic + s * inverse_air + x, 1e-300)
+        _, total = total_of(p)
         cols = {"extra_inverse_q": scale / total, "air_scale": inverse_air / total}
+        cols.update({k: scale * column / total for k, column in terms.items()})
         jac = np.column_stack([cols[name] * weights for name in params])
         if prior is None:
             return jac
         return np.vstack([jac, [[1.0 / prior if name == "air_scale" else 0.0 for name in params]]])
 
-    start = np.array([0.0 if name == "extra_inverse_q" else 1.0 for name in params])
+    start = np.array([1.0 if name == "air_scale" else 0.0 for name in params])
     result = least_squares(residual, start, jac=jacobian, method="lm", x_scale=1.0)
     n, k = len(q), len(params)
     rss = float(np.sum(result.fun**2))
@@ -168,12 +177,13 @@ def fit_log_q(
         sigma_from, chi2_report = "q_sigma", chi2_red
     if prior is not None:
         sigma_from += f"; prior air scale 1 ± {prior:g}"
-    units = np.array([scale if name == "extra_inverse_q" else 1.0 for name in params])
+    units = np.array([1.0 if name == "air_scale" else scale for name in params])
     values = dict(zip(params, result.x * units, strict=True))
     sig = np.sqrt(np.diag(cov)) * units
     corr = float(cov[0, 1] / math.sqrt(cov[0, 0] * cov[1, 1])) if k == 2 and np.all(np.diag(cov) > 0) else math.nan
     ok = bool(result.success) and dof > 0 and bool(np.all(np.isfinite(sig)))
-    return LogQFit(params, values, dict(zip(params, sig.tolist(), strict=True)), corr, rss, chi2_report, sigma_from, ok)
+    sigmas = dict(zip(params, sig.tolist(), strict=True))
+    return LogQFit(params, values, sigmas, corr, rss, chi2_report, sigma_from, ok, cov * np.outer(units, units))
 
 
 def calibrate(

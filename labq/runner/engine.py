@@ -10,6 +10,7 @@ excursion during a measurement pauses until the pressure is back, then measures 
 from __future__ import annotations
 
 import contextlib
+import itertools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -71,6 +72,7 @@ class RunSummary:
     stop_kind: str = ""  # "alarm", "fault" (on_fault = "stop") or "interrupted" when it did
     lab_time_s: float = 0.0
     unsafe: list[str] = field(default_factory=list)  # instruments that refused their safe state at the end
+    adaptive_stop: str = ""  # an adaptive campaign: why it stopped (targets met, budget spent, ...)
 
 
 class Runner:
@@ -100,26 +102,33 @@ class Runner:
         self._done, self._total, self._start = 0, 0, 0.0
 
     # ---- the loop -------------------------------------------------------------------------------------
-    def run(self, plan: list[PlannedPoint], completed: frozenset[int] | set[int]) -> RunSummary:
-        """Measure every planned point not in `completed`; `self.summary` is kept up to date even if interrupted."""
+    def run(self, plan: list[PlannedPoint], completed: frozenset[int] | set[int], chooser: Any = None) -> RunSummary:
+        """Measure every planned point not in `completed`; `self.summary` is kept up to date even if interrupted.
+
+        `chooser` (an adaptive protocol's, `labq.runner.adaptive`): once the plan is done, asked for each
+        next point (`next_point()`, None to stop) and told of each point stored (`stored(record)`)."""
         summary = self.summary = RunSummary()
         todo = [p for p in plan if p.index not in completed]
         done = len(plan) - len(todo)
         start = self._start = self.control.clock.now()
         self._total = len(plan)
+        points = todo if chooser is None else itertools.chain(todo, iter(chooser.next_point, None))
         try:
-            for point in todo:
+            for point in points:
+                self._total = max(self._total, done + 1)
                 self._done, self._in_flight = done, point
                 self._status(f"point {point.index}: {point.dut}/{point.mode}", "start")
                 record = self._point(point)
                 with self.control.critical():
                     self.writer.append(record)
+                if chooser is not None:
+                    chooser.stored(record)
                 done += 1
                 summary.completed += 1
                 summary.failed += record.status == "failed"
                 summary.flagged += record.status == "flagged"
                 self.on_event(
-                    Event("point", done, len(plan), record=record, lab_time_s=self.control.clock.now() - start,
+                    Event("point", done, self._total, record=record, lab_time_s=self.control.clock.now() - start,
                           link_faults=self.bench.fault_count())
                 )
                 self.control.check()  # a stop that arrived while the point was being stored

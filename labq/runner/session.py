@@ -200,10 +200,13 @@ def execute(
             control.clock = bench.clock
             if writer is None:
                 writer = RunWriter.create(out, _metadata(prepared, bench, note), lock=lock)
+            chooser = _chooser(prepared, writer)
             board = StatusBoard(out, len(prepared.plan), len(writer.completed), estimate_lab_time_s(prepared))
             runner = Runner(bench, prepared.protocol, writer, prepared.wiring, control=control,
                             on_event=_both(board, on_event))  # fmt: skip
-            summary = runner.run(prepared.plan, writer.completed)
+            summary = runner.run(prepared.plan, writer.completed, chooser)
+            if chooser is not None:
+                summary.adaptive_stop = chooser.stop_reason
         except (RunInterrupted, KeyboardInterrupt) as exc:
             summary = runner.summary if runner is not None else summary
             summary.stopped, summary.stop_kind = str(exc) or "interrupted", "interrupted"
@@ -226,6 +229,19 @@ def execute(
     if board is not None:
         board.finish(outcome_of(summary, len(prepared.plan), len(writer.completed)), summary.stopped)
     return summary
+
+
+def _chooser(prepared: Prepared, writer: Any) -> Any:
+    """An adaptive protocol's chooser over the run file's stored points and decisions (None for a fixed plan)."""
+    if prepared.protocol.adaptive is None:
+        return None
+    from labq.runner.adaptive import AdaptiveChooser, observation_of
+    from labq.store.decisions import DecisionLog
+    from labq.store.reader import Run
+
+    stored = Run._load(writer.path, writer._f).points  # through the writer's own handle, as it reads itself
+    observations = [observation_of(row) for row in stored.itertuples() if row.index in writer.completed]
+    return AdaptiveChooser(prepared.protocol, prepared.bench_spec, prepared.wiring, DecisionLog(writer), observations)
 
 
 def _both(board: StatusBoard, on_event: Callable[[Event], None] | None) -> Callable[[Event], None]:
@@ -268,9 +284,17 @@ def prepare_resume(
     meta = run.metadata
     protocol = parse_protocol(meta.protocol_text, meta.sources.get("protocol", f"{path}:protocol"))
     plan = [PlannedPoint.from_dict(d) for d in meta.plan] if meta.plan else protocol.plan()
-    if not plan:
+    if protocol.adaptive is not None:  # the plan is what its stored decisions chose
+        from labq.store.decisions import read_decisions
+
+        decisions, _ = read_decisions(path)
+        plan = [PlannedPoint.from_dict(p) for d in decisions for p in d.get("points", [])]
+        stop = decisions[-1]["why"] if decisions and decisions[-1]["kind"] == "stop" else ""
+        if stop and {p.index for p in plan} <= run.completed and not run.damaged and not run.verify():
+            raise RunComplete(f"{path}: complete: the adaptive campaign stopped ({stop}); nothing to do")
+    elif not plan:
         raise DataFileError(str(path), "the run file holds no plan to resume")
-    if {p.index for p in plan} <= run.completed and not run.damaged and not run.verify():
+    if protocol.adaptive is None and {p.index for p in plan} <= run.completed and not run.damaged and not run.verify():
         raise RunComplete(f"{path}: complete: all {len(plan)} planned points are stored and intact; nothing to do")
     bench_source = meta.sources.get("bench", "")
     bench_file = Path(bench_source) if bench_source else None  # device references are looked for beside it

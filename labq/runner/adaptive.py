@@ -1,0 +1,368 @@
+"""The adaptive runner's chooser: after each stored point, refit the calibration and pick the next setpoint.
+
+`AdaptiveChooser.next_point()` is called by the runner whenever its queue is empty. It refits each
+device's calibration (`labq.report.calibrate.fit_log_q`: ln Q against the model's loss terms) on the
+points stored so far, stops when every target σ is met or the lab-time budget would be exceeded, and
+otherwise scores every candidate setpoint of the protocol by its expected information about the
+unpinned parameters per lab second (`labq.adaptive.design`) and queues one point per DUT and mode at
+the best. Every decision — candidates scored, the choice, why, or why the run stops — is committed to
+the run file (`labq.store.decisions`) before its points are measured.
+
+The choice is a function of the stored points alone (their values, the setpoint of the last decision,
+the lab time they took), never of the bench's state in memory: a run resumed after `kill -9` measures
+the pending decision's points, then makes the choice an uninterrupted run would have made. Lab-time
+costs come from the bench's limits and the protocol's settling (as `estimate_lab_time_s` does); no
+simulation internals are read, so it runs on a real bench the same way.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from labq.adaptive import design
+from labq.adaptive.spec import REFERENCE_TEMPERATURE_C
+from labq.protocol import PlannedPoint, Protocol
+from labq.runner.measurement import Estimate, choose_method, expected_duration_s
+from labq.runner.tracking import Wiring
+
+PRESSURE_MOVE_S = 60.0  # beyond the hold: the controller's own approach (as `estimate_lab_time_s` assumes)
+
+
+@dataclass(frozen=True)
+class Observation:
+    """A stored point as the chooser needs it."""
+
+    index: int
+    dut: str
+    mode: str
+    temperature_c: float
+    pressure_pa: float
+    q: float
+    q_sigma: float
+    method: str
+    duration_s: float
+
+
+def observation_of(record: Any) -> Observation:
+    """From a `PointRecord` (or a row of `Run.points`): the measured conditions, Q ± σ and lab time."""
+    fit = record.primary_fit if hasattr(record, "primary_fit") else None
+    q = fit.q if fit is not None else getattr(record, "q", math.nan)
+    q_sigma = fit.q_sigma if fit is not None else getattr(record, "q_sigma", math.nan)
+    if getattr(record, "status", "ok") == "failed":
+        q = math.nan
+    t = record.temperature_c if math.isfinite(record.temperature_c) else record.temperature_c_set
+    return Observation(int(record.index), str(record.device), str(record.mode), float(t), float(record.pressure_pa),
+                       float(q), float(q_sigma), str(record.method),
+                       float(record.time_end_s - record.time_start_s))  # fmt: skip
+
+
+@dataclass
+class Fitted:
+    """One device's calibration now: values, σ, the design covariance and the noise inflation."""
+
+    values: dict[str, float]
+    sigmas: dict[str, float]
+    covariance: np.ndarray
+    inflation: float  # χ²_red where above 1: future points are that much noisier than stated
+    n: int
+    ok: bool
+
+
+class AdaptiveChooser:
+    """Decides the next points of an adaptive protocol; `log` stores each decision (None: a preview)."""
+
+    def __init__(self, protocol: Protocol, bench_spec: Any, wiring: dict[str, Wiring], log: Any = None,
+                 observations: list[Observation] | None = None, decisions: list[dict[str, Any]] | None = None
+                 ) -> None:  # fmt: skip
+        assert protocol.adaptive is not None
+        self.protocol, self.spec, self.wiring, self.log = protocol, protocol.adaptive, wiring, log
+        self.observations = list(observations or [])
+        self.decisions = list(decisions if decisions is not None else (log.decisions if log is not None else []))
+        self.queue: list[PlannedPoint] = []
+        self.stop_reason = ""
+        temps, pressures = protocol.temperature_c or (math.nan,), protocol.pressure_pa or (math.nan,)
+        self.candidates = [(t, p, d) for t in temps for p in pressures for d in protocol.measure.drive_v]
+        self.rate_c_per_min = _ramp_rate(bench_spec)
+        self._terms = {key: self._loss_terms(*key) for key in self._devices()}
+        self._probe_f0 = self._probes_and_f0(bench_spec)
+
+    # ---- the runner's interface ---------------------------------------------------------------------
+    def stored(self, record: Any) -> None:
+        self.observations.append(observation_of(record))
+
+    def next_point(self) -> PlannedPoint | None:
+        if not self.queue and not self.stop_reason:
+            self._decide()
+        return self.queue.pop(0) if self.queue else None
+
+    def pending(self, completed: frozenset[int] | set[int]) -> list[PlannedPoint]:
+        """The points decided (stored in the decisions) but not stored: measured first on resume."""
+        decided = [PlannedPoint.from_dict(p) for d in self.decisions for p in d.get("points", [])]
+        return [p for p in decided if p.index not in completed]
+
+    @property
+    def finished(self) -> str:
+        """The stop decision's reason, if one is stored."""
+        last = self.decisions[-1] if self.decisions else None
+        return last["why"] if last is not None and last["kind"] == "stop" else ""
+
+    # ---- fitting -------------------------------------------------------------------------------------
+    def _devices(self) -> list[tuple[str, str]]:
+        return [(dut, mode) for dut in self.protocol.duts for mode in self.protocol.modes]
+
+    def _loss_terms(self, dut: str, mode: str) -> tuple[np.ndarray, np.ndarray]:
+        t = np.array([c[0] if math.isfinite(c[0]) else REFERENCE_TEMPERATURE_C for c in self.candidates])
+        p = np.array([c[1] for c in self.candidates])
+        return loss_terms(self.wiring[dut], mode, t, p)
+
+    def fit(self, dut: str, mode: str) -> Fitted:
+        """The calibration of one device on the points stored so far (the calibration's own fit)."""
+        from labq.report.calibrate import fit_log_q
+
+        spec, names = self.spec, list(self.spec.parameters)
+        obs = [o for o in self.observations if (o.dut, o.mode) == (dut, mode) and math.isfinite(o.q) and o.q > 0]
+        prior = np.array([spec.prior_sigma[p] for p in names])
+        nominal = {"extra_inverse_q": 0.0, "air_scale": 1.0, "extra_inverse_q_per_k": 0.0}
+        if obs:
+            q = np.array([o.q for o in obs])
+            t = np.array([o.temperature_c for o in obs])
+            p = np.array([o.pressure_pa for o in obs])
+            inv_i, inv_a = loss_terms(self.wiring[dut], mode, t, p)
+            sig = np.array([o.q_sigma / o.q for o in obs])
+            sig = np.where(np.isfinite(sig) & (sig > 0), sig, spec.q_sigma_relative)
+            air_prior = spec.prior_sigma["air_scale"] if "air_scale" in names else None
+            if len(obs) + (air_prior is not None) > len(names):
+                fit = fit_log_q(q, sig, inv_i, inv_a, names, air_prior,
+                                terms={"extra_inverse_q_per_k": t - REFERENCE_TEMPERATURE_C})  # fmt: skip
+                if fit.ok and fit.covariance is not None:
+                    inflation = fit.chi2_red if "inflated" in fit.sigma_from else 1.0
+                    return Fitted(dict(fit.values), dict(fit.sigmas), fit.covariance, inflation, len(obs), True)
+            rows = np.array(
+                [design.sensitivity(names, nominal, a, b, c) for a, b, c in zip(inv_i, inv_a, t, strict=True)]
+            )
+            info = design.information(rows, sig, prior)
+        else:
+            info = design.information(np.zeros((0, len(names))), np.zeros(0), prior)
+        cov = np.linalg.inv(info)
+        return Fitted({k: nominal[k] for k in names}, {k: math.inf for k in names}, cov, 1.0, len(obs), False)
+
+    def _noise(self, dut: str, mode: str, method: str, fitted: Fitted) -> float:
+        """σ(ln Q) expected of a new point: the device's stated σ by this method (median), else the spec's."""
+        mine = [o.q_sigma / o.q for o in self.observations
+                if (o.dut, o.mode) == (dut, mode) and math.isfinite(o.q_sigma / o.q) and o.q_sigma > 0]  # fmt: skip
+        same = [o.q_sigma / o.q for o in self.observations if (o.dut, o.mode) == (dut, mode) and o.method == method
+                and math.isfinite(o.q_sigma / o.q) and o.q_sigma > 0]  # fmt: skip
+        base = float(np.median(same)) if same else (float(np.median(mine)) if mine else self.spec.q_sigma_relative)
+        return base * math.sqrt(max(fitted.inflation, 1.0))
+
+    # ---- costs ---------------------------------------------------------------------------------------
+    def _probes_and_f0(self, bench_spec: Any) -> dict[tuple[str, str], tuple[Any, np.ndarray]]:
+        from labq.bench import probe_supports_ringdown
+        from labq.model import resonance_frequency_hz
+
+        class _Probe:  # what choose_method needs to know of a probe
+            def __init__(self, supports: bool) -> None:
+                self.supports_ringdown = supports
+
+        out = {}
+        t = np.array([c[0] if math.isfinite(c[0]) else REFERENCE_TEMPERATURE_C for c in self.candidates])
+        for dut, mode in self._devices():
+            w = self.wiring[dut]
+            f0 = np.broadcast_to(np.asarray(resonance_frequency_hz(w.device, mode, t), dtype=float), t.shape)
+            out[(dut, mode)] = (_Probe(probe_supports_ringdown(bench_spec, w.probe)), f0)
+        return out
+
+    def predicted_q(self, key: tuple[str, str], k: int, values: dict[str, float]) -> float:
+        """Q at candidate `k` under the current calibration of device `key`."""
+        inv_i, inv_a = self._terms[key]
+        t = self.candidates[k][0]
+        dt = (t if math.isfinite(t) else REFERENCE_TEMPERATURE_C) - REFERENCE_TEMPERATURE_C
+        total = (inv_i[k] + values.get("air_scale", 1.0) * inv_a[k] + values.get("extra_inverse_q", 0.0)
+                 + values.get("extra_inverse_q_per_k", 0.0) * dt)  # fmt: skip
+        return 1.0 / max(total, 1e-300)
+
+    def measurement(self, key: tuple[str, str], k: int, values: dict[str, float]) -> tuple[str, float]:
+        """The method the runner will choose at candidate `k` and the lab seconds it takes.
+
+        Q is predicted as the runner's tracker does (`labq.runner.tracking`): the device's last measured Q
+        moved by the model's ratio, so the method (ring-down or sweep) is the one the runner will pick."""
+        probe, f0 = self._probe_f0[key]
+        inv_i, inv_a = self._terms[key]
+        q = 1.0 / (inv_i[k] + inv_a[k])
+        last = next((o for o in reversed(self.observations) if (o.dut, o.mode) == key and o.q > 0), None)
+        if last is not None:
+            then_i, then_a = loss_terms(self.wiring[key[0]], key[1], np.array([last.temperature_c]),
+                                        np.array([last.pressure_pa]))  # fmt: skip
+            q = last.q * (then_i[0] + then_a[0]) / (inv_i[k] + inv_a[k])
+        estimate = Estimate(float(f0[k]), q)
+        method = choose_method(self.protocol.method, estimate, self.protocol.measure, probe)
+        return method, expected_duration_s(method, estimate, self.protocol.measure)
+
+    def _where(self) -> tuple[float, float, bool]:
+        """The setpoint of the last decision (temperature, pressure) and whether any was made."""
+        last = next((d for d in reversed(self.decisions) if d["kind"] == "point"), None)
+        if last is None:
+            return REFERENCE_TEMPERATURE_C, math.nan, False
+        return float(last["setpoint"]["temperature_c"]), float(last["setpoint"]["pressure_pa"]), True
+
+    def move_cost_s(self, to_t: float, to_p: float) -> float:
+        """Lab seconds to reach a setpoint from the last one: ramp at the bench's limit, hold, pressure settling."""
+        settle = self.protocol.settle
+        t, p, started = self._where()
+        cost = 0.0
+        if math.isfinite(to_t) and (not started or to_t != t):
+            ramp = abs(to_t - t) / self.rate_c_per_min * 60.0 if self.rate_c_per_min else 0.0
+            cost += ramp + settle.temperature_hold_s
+        if math.isfinite(to_p) and to_p != p:
+            cost += settle.pressure_hold_s + PRESSURE_MOVE_S
+        return cost
+
+    # ---- deciding ------------------------------------------------------------------------------------
+    def spent_s(self) -> float:
+        return float(sum(o.duration_s for o in self.observations))
+
+    def _decide(self) -> None:
+        spec = self.spec
+        fits = {key: self.fit(*key) for key in self._devices()}
+        estimate, unmet = {}, {}
+        for (dut, mode), f in fits.items():
+            name = f"{dut}/{mode}"
+            estimate[name] = {p: {"value": float(f.values[p]), "sigma": float(f.sigmas[p])} for p in spec.parameters}
+            unmet[(dut, mode)] = []
+            for target in spec.targets:
+                limit = target.limit(f.values[target.parameter])
+                value, sigma = f.values[target.parameter], f.sigmas[target.parameter]
+                met = bool(f.ok and f.n > len(spec.parameters) and target.met(value, sigma))
+                estimate[name][target.parameter].update(target_sigma=float(limit), met=met)
+                if not met:
+                    unmet[(dut, mode)].append(target.parameter)
+        base = {"kind": "stop", "spent_s": self.spent_s(), "budget_s": spec.budget_s, "estimate": estimate,
+                "points_stored": len(self.observations)}  # fmt: skip
+        if not any(unmet.values()):
+            return self._stop(base, "every target σ is met")
+        n_decided = sum(len(d.get("points", [])) for d in self.decisions)
+        if n_decided >= spec.max_points:
+            return self._stop(base, f"max_points = {spec.max_points} reached before the targets were met")
+        scores = self.score(fits, unmet)
+        choice = design.best(scores)
+        if choice is None:
+            return self._stop(base, "no candidate setpoint informs the parameters still above target")
+        if self.spent_s() + choice.cost_s > spec.budget_s:
+            why = (
+                f"lab-time budget spent: {self.spent_s():.0f} s used, the best next point needs "
+                f"{choice.cost_s:.0f} s more than the {spec.budget_s:.0f} s budget allows; targets not met"
+            )
+            return self._stop({**base, "candidates": [s.as_dict() for s in scores]}, why)
+        t, p, drive = self.candidates[choice.candidate]
+        points = []
+        for dut, mode in self._devices():
+            repeat = sum(1 for d in self.decisions for q in d.get("points", [])
+                         if (q["dut"], q["mode"], q["drive_v"]) == (dut, mode, drive)
+                         and _same(q["temperature_c_set"], t) and _same(q["pressure_pa_set"], p))  # fmt: skip
+            points.append(PlannedPoint(n_decided + len(points), dut, mode, repeat, t, p, drive, self.protocol.method))
+        taught = sorted(choice.per_parameter.items(), key=lambda kv: -kv[1])
+        names = ", ".join(f"{k} (σ −{100 * (1 - math.exp(-v)):.1f} %)" for k, v in taught
+                          if v > 5e-4 and k.rsplit(":", 1)[1] in _flat(unmet, k))  # fmt: skip
+        why = (
+            f"{_setpoint_text(t, p, drive)}: {choice.gain:.3g} nats about the parameters above target in "
+            f"{choice.cost_s:.0f} s ({choice.score:.3g} nats/h, the best of {len(scores)} candidates); "
+            f"informs {names}"
+        )
+        decision = {**base, "kind": "point", "why": why, "choice": choice.candidate,
+                    "setpoint": {"temperature_c": t, "pressure_pa": p, "drive_v": drive},
+                    "candidates": [s.as_dict() for s in scores], "points": [q.to_dict() for q in points]}  # fmt: skip
+        self._commit(decision)
+        self.queue.extend(points)
+
+    def score(self, fits: dict[tuple[str, str], Fitted], unmet: dict[tuple[str, str], list[str]]) -> list[design.Score]:
+        """Every candidate's cost, gain about the unpinned parameters and gain per lab hour."""
+        names = list(self.spec.parameters)
+        out = []
+        for k, (t, p, _drive) in enumerate(self.candidates):
+            cost, gain, per = self.move_cost_s(t, p), 0.0, {}
+            for key, f in fits.items():
+                method, measure_s = self.measurement(key, k, f.values)
+                cost += measure_s
+                inv_i, inv_a = self._terms[key]
+                tc = t if math.isfinite(t) else REFERENCE_TEMPERATURE_C
+                row = design.sensitivity(names, f.values, inv_i[k], inv_a[k], tc)
+                g = design.gain(f.covariance, row, self._noise(*key, method, f), names, unmet[key])
+                gain += g.joint
+                per.update({f"{key[0]}/{key[1]}:{name}": v for name, v in g.per_parameter.items()})
+            out.append(design.Score(k, cost, gain, per, gain / max(cost, 1e-9) * 3600.0))
+        return out
+
+    def _stop(self, base: dict[str, Any], why: str) -> None:
+        self.stop_reason = why
+        self._commit({**base, "why": why})
+
+    def _commit(self, decision: dict[str, Any]) -> None:
+        if self.log is not None:
+            self.log.append(decision)
+            self.decisions = list(self.log.decisions)
+        else:
+            self.decisions.append({**decision, "n": len(self.decisions)})
+
+
+def _flat(unmet: dict[tuple[str, str], list[str]], key: str) -> list[str]:
+    device = key.rsplit(":", 1)[0]
+    return next((v for (dut, mode), v in unmet.items() if f"{dut}/{mode}" == device), [])
+
+
+def _same(a: float, b: float) -> bool:
+    return (math.isnan(a) and math.isnan(b)) or a == b
+
+
+def _setpoint_text(t: float, p: float, drive: float) -> str:
+    parts = [f"{t:g} °C" if math.isfinite(t) else "", f"{p:.4g} Pa" if math.isfinite(p) else "", f"{drive:g} V"]
+    return " ".join(x for x in parts if x)
+
+
+def _ramp_rate(bench_spec: Any) -> float | None:
+    chamber = next((n for n, i in bench_spec.instruments.items() if i.role == "chamber"), None)
+    limits = (bench_spec.instruments[chamber].limits or {}).get("temperature_c") if chamber else None
+    return limits.max_rate_per_min if limits is not None else None
+
+
+def loss_terms(
+    wiring: Wiring, mode: str, temperature_c: np.ndarray, pressure_pa: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The model's intrinsic 1/Q and gas 1/Q at these conditions (a sealed package: its own gas)."""
+    from labq.model import budget
+
+    t = np.asarray(temperature_c, dtype=float)
+    if wiring.package == "sealed":
+        b = budget(wiring.device, mode, t, wiring.sealing_pressure_pa, "sealed")
+    else:
+        b = budget(wiring.device, mode, t, np.asarray(pressure_pa, dtype=float), "open")
+    total = np.broadcast_to(1.0 / np.asarray(b.q["total"], dtype=float), t.shape)
+    air = b.q.get("air")
+    inv_air = np.zeros(t.shape) if air is None else np.broadcast_to(1.0 / np.asarray(air, dtype=float), t.shape)
+    return np.array(total - inv_air), np.array(inv_air)
+
+
+def preview(protocol: Protocol, bench_spec: Any, wiring: dict[str, Wiring], count: int = 12) -> list[dict[str, Any]]:
+    """The first decisions of an adaptive protocol (`--dry-run`): each chosen point taken as measured at the
+    current estimate with the expected σ, so only the uncertainties move (exact for a linear model)."""
+    chooser = AdaptiveChooser(protocol, bench_spec, wiring)
+    while len(chooser.decisions) < count:
+        point = chooser.next_point()
+        if point is None:
+            break
+        key = (point.dut, point.mode)
+        f = chooser.fit(*key)
+        k = chooser.decisions[-1]["choice"]
+        t = point.temperature_c_set if math.isfinite(point.temperature_c_set) else REFERENCE_TEMPERATURE_C
+        q = chooser.predicted_q(key, k, f.values)
+        method, _ = chooser.measurement(key, k, f.values)
+        sigma = chooser._noise(*key, method, f)
+        first = point.index == chooser.decisions[-1]["points"][0]["index"]
+        cost = chooser.decisions[-1]["candidates"][k]["cost_s"] if first else 0.0
+        chooser.observations.append(Observation(point.index, point.dut, point.mode,
+                                                t, point.pressure_pa_set, q, q * sigma,
+                                                method, cost))  # fmt: skip
+    return chooser.decisions

@@ -245,6 +245,7 @@ class AdaptiveChooser:
         if not any(unmet.values()):
             return self._stop(base, "every target σ is met")
         n_decided = sum(len(d.get("points", [])) for d in self.decisions)
+        first_free = max(max((o.index for o in self.observations), default=-1) + 1, n_decided)  # unique indices
         if n_decided >= spec.max_points:
             return self._stop(base, f"max_points = {spec.max_points} reached before the targets were met")
         scores = self.score(fits, unmet)
@@ -263,7 +264,7 @@ class AdaptiveChooser:
             repeat = sum(1 for d in self.decisions for q in d.get("points", [])
                          if (q["dut"], q["mode"], q["drive_v"]) == (dut, mode, drive)
                          and _same(q["temperature_c_set"], t) and _same(q["pressure_pa_set"], p))  # fmt: skip
-            points.append(PlannedPoint(n_decided + len(points), dut, mode, repeat, t, p, drive, self.protocol.method))
+            points.append(PlannedPoint(first_free + len(points), dut, mode, repeat, t, p, drive, self.protocol.method))
         taught = sorted(choice.per_parameter.items(), key=lambda kv: -kv[1])
         names = ", ".join(f"{k} (σ −{100 * (1 - math.exp(-v)):.1f} %)" for k, v in taught
                           if v > 5e-4 and k.rsplit(":", 1)[1] in _flat(unmet, k))  # fmt: skip

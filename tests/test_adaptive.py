@@ -225,3 +225,10 @@ def test_the_adaptive_package_reaches_no_bench_nor_runner():
 
     assert offenders("labq.adaptive", ("labq.runner", "labq.bench", "labq.drivers", "labq.sim_instruments",
                                        "labq.store")) == []  # fmt: skip
+
+
+def test_the_default_prior_on_the_gas_scale_is_the_calibrations():
+    from labq.adaptive.spec import PRIOR_SIGMA
+    from labq.report.calibrate import AIR_PRIOR_SIGMA
+
+    assert PRIOR_SIGMA["air_scale"] == AIR_PRIOR_SIGMA

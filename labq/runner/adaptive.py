@@ -271,7 +271,7 @@ class AdaptiveChooser:
         why = (
             f"{_setpoint_text(t, p, drive)}: {choice.gain:.3g} nats about the parameters above target in "
             f"{choice.cost_s:.0f} s ({choice.score:.3g} nats/h, the best of {len(scores)} candidates); "
-            f"informs {names}"
+            f"informs {names or 'the parameters above target only jointly (none by 0.05 % alone)'}"
         )
         decision = {**base, "kind": "point", "why": why, "choice": choice.candidate,
                     "setpoint": {"temperature_c": t, "pressure_pa": p, "drive_v": drive},

@@ -232,3 +232,17 @@ def test_the_default_prior_on_the_gas_scale_is_the_calibrations():
     from labq.report.calibrate import AIR_PRIOR_SIGMA
 
     assert PRIOR_SIGMA["air_scale"] == AIR_PRIOR_SIGMA
+
+
+def test_show_json_holds_the_decisions_without_nan(tmp_path, run_cli):
+    import json
+
+    protocol = tmp_path / "campaign.toml"
+    protocol.write_text(protocol_text(budget=900.0))
+    out = tmp_path / "run.h5"
+    _run_in_process(protocol, out, seed=3)
+    code, text, err = run_cli("show", out, "--json")
+    assert code == 0, err
+    decisions = json.loads(text)["decisions"]
+    assert decisions[0]["kind"] == "point" and decisions[-1]["kind"] == "stop"
+    assert decisions[0]["estimate"]["open1/drive"]["air_scale"]["sigma"] is None  # ∞ before any point

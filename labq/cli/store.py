@@ -31,7 +31,7 @@ def show(run_file: Path = RunFileArg, as_json: bool = JsonOpt, verify: bool = Ve
     decisions, damaged_decisions = read_decisions(run_file)
     if as_json:
         if decisions or damaged_decisions:
-            summary["decisions"] = json.loads(json.dumps(decisions, allow_nan=True).replace("NaN", "null"))
+            summary["decisions"] = _finite(decisions)
         typer.echo(json.dumps(summary, indent=2, ensure_ascii=False, allow_nan=False))
     else:
         typer.echo(_printable(_text(summary)))
@@ -111,6 +111,19 @@ def _text(summary: dict) -> str:
                 f"{_num(p['q_sigma'], '.3g'):>9}  {p['status']}"
             )
     return "\n".join(lines)
+
+
+def _finite(value: object) -> object:
+    """`value` with every NaN or infinity as None (JSON has neither)."""
+    import math
+
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_finite(v) for v in value]
+    return value
 
 
 def _decisions_text(decisions: list[dict]) -> str:

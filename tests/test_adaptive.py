@@ -246,3 +246,24 @@ def test_show_json_holds_the_decisions_without_nan(tmp_path, run_cli):
     decisions = json.loads(text)["decisions"]
     assert decisions[0]["kind"] == "point" and decisions[-1]["kind"] == "stop"
     assert decisions[0]["estimate"]["open1/drive"]["air_scale"]["sigma"] is None  # ∞ before any point
+
+
+@pytest.mark.parametrize(
+    ("line", "field"),
+    [("q_sigma_relative = 1e308", "adaptive.q_sigma_relative"), ("q_sigma_relative = 0", "adaptive.q_sigma_relative"),
+     ("max_points = 1000000000", "adaptive.max_points"), ("max_points = 0", "adaptive.max_points"),
+     ("max_points = 1.5", "adaptive.max_points"), ("budget_s = inf", "adaptive.budget_s"),
+     ("prior_sigma = { air_scale = 1e308 }", "adaptive.prior_sigma.air_scale"),
+     ("prior_sigma = { air_scale = -1 }", "adaptive.prior_sigma.air_scale"),
+     ("prior_sigma = { wobble = 1 }", "adaptive.prior_sigma.wobble")],
+)  # fmt: skip
+def test_every_adaptive_number_is_bounded(line, field):
+    key = line.split(" = ")[0]
+    text = protocol_text()
+    if key == "budget_s":
+        text = text.replace("budget_s = 3600.0", line)
+    else:
+        text = text.replace("[adaptive]\n", f"[adaptive]\n{line}\n")
+    with pytest.raises(InputError) as err:
+        parse_protocol(text, "campaign.toml")
+    assert str(err.value).startswith(f"campaign.toml: {field}: "), str(err.value)

@@ -98,7 +98,7 @@ def parse_adaptive(table: Fields) -> AdaptiveSpec:
     if table.has("prior_sigma"):
         given = table.table("prior_sigma")
         given.reject_unknown(parameters)
-        prior.update({k: given.number(k, positive=True, maximum=1e6) for k in given})
+        prior.update({k: given.number(k, positive=True, maximum=1e6) for k in list(given.data)})
     return AdaptiveSpec(
         parameters=tuple(parameters),
         targets=tuple(targets),

@@ -8,9 +8,10 @@ the adaptive protocol with the fixed grid's σ of each parameter as its absolute
 grid's lab time as its budget. Reported: lab time and points of each, the ratio, whether the targets were
 met, and whether the truth lies within 2σ. Everything runs in process on the virtual clock.
 
-The truth of s is the one the calibration can see: the hidden gas scale times the gauge's hidden error
-(P_true/P_read, median over the run's points; a gauge reading k·P scales the fitted gas damping by 1/k,
-see labq/report/calibrate.py); a sealed package has no gauge, so there it is the hidden scale itself.
+The truth of s is the one the calibration can see: the hidden gas scale times what the gauge's hidden
+error does to the model's gas damping (at each point, its value at the true pressure over that at the
+reading — 1/k in the free-molecular regime for a gauge reading k·P, see labq/report/calibrate.py — averaged
+with the point's weight in the fit of s); a sealed package has no gauge: there it is the hidden scale.
 Goal (issue 19): the fixed grid's precision in ≤ 1/3 of its lab time, truth within 2σ in ≥ 90 % of seeds.
 """
 
@@ -25,12 +26,14 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from labq.protocol import load_protocol, parse_protocol
 from labq.resources import builtin
 from labq.runner import execute, prepare
-from labq.runner.adaptive import AdaptiveChooser, observation_of
+from labq.runner.adaptive import AdaptiveChooser, loss_terms, observation_of
 from labq.store import open_run
 
 PARAMETERS = ("extra_inverse_q", "air_scale")
@@ -57,12 +60,23 @@ def calibration(run_path: Path, adaptive_protocol, prepared):
         mine = truth[truth.point_index.isin(idx)]
         value = {q: float(mine[mine.quantity == q].value.mean()) for q in ("extra_inverse_q", "air_scale")}
         if prepared.wiring[dut].package == "open":
-            p_true = mine[mine.quantity == "pressure_pa"].set_index("point_index").value
-            p_read = points.set_index("index").pressure_pa
-            ratio = (p_true / p_read.reindex(p_true.index)).median()
-            value["air_scale"] *= float(ratio)
+            value["air_scale"] *= gauge_factor(mine, points[points.device == dut], prepared.wiring[dut])
         out[dut] = (f.values, f.sigmas, value)
     return out, sum(o.duration_s for o in observations), len(observations)
+
+
+def gauge_factor(truth, points, wiring) -> float:
+    """How the gauge's error scales the gas damping the calibration sees: per point the model's gas damping
+    at the true pressure over that at the reading, averaged with each point's weight in the fit of s."""
+    p_true = truth[truth.quantity == "pressure_pa"].set_index("point_index").value
+    rows = points.set_index("index").loc[p_true.index]
+    ok = np.isfinite(rows.q.to_numpy()) & (rows.q.to_numpy() > 0)
+    t = rows.temperature_c.to_numpy()[ok]
+    _, air_true = loss_terms(wiring, "drive", t, p_true.to_numpy()[ok])
+    inv_i, air_read = loss_terms(wiring, "drive", t, rows.pressure_pa.to_numpy()[ok])
+    sigma = (rows.q_sigma / rows.q).to_numpy()[ok]
+    weight = (air_read / (inv_i + air_read) / sigma) ** 2
+    return float(np.sum(weight * air_true / air_read) / np.sum(weight))
 
 
 def adaptive_text(name: str, targets: dict[str, float], budget_s: float) -> str:

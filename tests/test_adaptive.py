@@ -145,7 +145,7 @@ def test_it_goes_on_while_a_target_is_not_met_and_stops_when_the_budget_is_spent
     chooser = _chooser(protocol_text(budget=3600.0, x=1e-12, s=1e-6))
     chooser.observations = _observations(chooser, [0.05, 10.0, 5.0], 2e-6, 0.97, 2e-4)
     point = chooser.next_point()
-    assert point is not None and point.index == 0 and point.dut == "open1"
+    assert point is not None and point.index == 3 and point.dut == "open1"  # after the stored 0, 1, 2
     assert chooser.decisions[-1]["kind"] == "point" and len(chooser.decisions[-1]["candidates"]) == 4
     spent = _chooser(protocol_text(budget=3600.0, x=1e-12, s=1e-6))
     spent.observations = _observations(spent, [0.05, 10.0, 5.0], 2e-6, 0.97, 2e-4, duration_s=1200.0)

@@ -25,6 +25,7 @@ import numpy as np
 from labq.adaptive.spec import REFERENCE_TEMPERATURE_C
 
 GAIN_MIN = 1e-9  # nats: below this a candidate teaches nothing about the unpinned parameters
+BATCHES = (1, 2, 4, 8, 16, 32, 64)  # repeats at one setpoint the look-ahead weighs (m points: σ²/m)
 
 
 def sensitivity(
@@ -85,6 +86,42 @@ def gain(
     return Gain(_nats(drop), per)
 
 
+def gains_batch(
+    covariance: np.ndarray,
+    rows: np.ndarray,
+    sigma_log: np.ndarray,
+    batches: np.ndarray,
+    parameters: Sequence[str],
+    unpinned: Sequence[str],
+) -> np.ndarray:
+    """`gain(...).joint` of m points at each of n candidates (`rows` n×k), for each m of `batches`: n×b."""
+    index = [parameters.index(p) for p in unpinned]
+    if not index:
+        return np.zeros((len(rows), len(batches)))
+    cj = rows @ covariance  # covariance is symmetric: each row's C j
+    sub = covariance[np.ix_(index, index)]
+    try:
+        solved = np.linalg.solve(sub, cj[:, index].T).T
+    except np.linalg.LinAlgError:
+        return np.zeros((len(rows), len(batches)))
+    quad = np.sum(cj[:, index] * solved, axis=1)
+    denominator = (sigma_log**2)[:, None] / batches[None, :] + np.sum(rows * cj, axis=1)[:, None]
+    drop = np.clip(quad[:, None] / denominator, 0.0, 1.0 - 1e-15)
+    return -0.5 * np.log1p(-drop)
+
+
+def reaches_batch(
+    covariance: np.ndarray, rows: np.ndarray, sigma_log: np.ndarray, batches: np.ndarray, limits: dict[int, float]
+) -> np.ndarray:
+    """n×b: whether m points at each candidate bring every parameter i of `limits` to σ² ≤ limits[i]."""
+    cj = rows @ covariance
+    denominator = (sigma_log**2)[:, None] / batches[None, :] + np.sum(rows * cj, axis=1)[:, None]
+    ok = np.ones(denominator.shape, dtype=bool)
+    for i, limit in limits.items():
+        ok &= covariance[i, i] - (cj[:, i] ** 2)[:, None] / denominator <= limit
+    return ok
+
+
 def _nats(drop: float) -> float:
     """−½ ln(1 − drop), for a variance drop fraction in [0, 1)."""
     drop = min(max(drop, 0.0), 1.0 - 1e-15)
@@ -105,14 +142,23 @@ class Score:
     cost_s: float
     gain: float  # nats, summed over devices
     per_parameter: dict[str, float]  # "device:parameter" -> ln σ reduction
-    score: float  # nats per lab hour
+    score: float  # nats per lab hour (of the best look-ahead plan that starts here)
+    plan: tuple[int, int, int] = (1, -1, 0)  # m points here, then m2 points at candidate j (-1: none)
+    reach_s: float = math.inf  # lab seconds of the cheapest such plan that meets every target (inf: none)
 
     def as_dict(self) -> dict[str, object]:
         return {"candidate": self.candidate, "cost_s": round(self.cost_s, 3), "gain_nats": self.gain,
-                "per_parameter": self.per_parameter, "score_nats_per_h": self.score}  # fmt: skip
+                "per_parameter": self.per_parameter, "score_nats_per_h": self.score,
+                "plan": list(self.plan), "reach_s": self.reach_s if math.isfinite(self.reach_s) else None}  # fmt: skip
 
 
 def best(scores: Sequence[Score]) -> Score | None:
-    """The highest score among candidates that teach something (first in order on a tie); None if none does."""
+    """Among candidates that teach something: the start of the cheapest plan that meets every target, else
+    the highest rate (first in order on a tie); None if no candidate teaches anything."""
     useful = [s for s in scores if s.gain > GAIN_MIN and math.isfinite(s.score)]
-    return max(useful, key=lambda s: s.score) if useful else None  # max keeps the first of equals
+    if not useful:
+        return None
+    reaching = [s for s in useful if math.isfinite(s.reach_s)]
+    if reaching:
+        return min(reaching, key=lambda s: s.reach_s)  # min keeps the first of equals
+    return max(useful, key=lambda s: s.score)

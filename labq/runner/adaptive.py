@@ -211,8 +211,12 @@ class AdaptiveChooser:
 
     def move_cost_s(self, to_t: float, to_p: float) -> float:
         """Lab seconds to reach a setpoint from the last one: ramp at the bench's limit, hold, pressure settling."""
-        settle = self.protocol.settle
         t, p, started = self._where()
+        return self.move_between_s(t, p, to_t, to_p, started)
+
+    def move_between_s(self, t: float, p: float, to_t: float, to_p: float, started: bool = True) -> float:
+        """Lab seconds from setpoint (t, p) to (to_t, to_p); `started` False: nothing is settled yet."""
+        settle = self.protocol.settle
         cost = 0.0
         if math.isfinite(to_t) and (not started or to_t != t):
             ramp = abs(to_t - t) / self.rate_c_per_min * 60.0 if self.rate_c_per_min else 0.0
@@ -280,21 +284,86 @@ class AdaptiveChooser:
         self.queue.extend(points)
 
     def score(self, fits: dict[tuple[str, str], Fitted], unmet: dict[tuple[str, str], list[str]]) -> list[design.Score]:
-        """Every candidate's cost, gain about the unpinned parameters and gain per lab hour."""
+        """Every candidate's cost, gain about the unpinned parameters and best rate of information per lab hour.
+
+        The rate looks one move ahead: the best of `m` points at the candidate, alone or followed by `m2`
+        points at any other candidate, in nats per lab second of the whole (see docs/adaptive.md), so a
+        costly move is valued with the cheap repeats it opens, and a cheap repeat here with the move it
+        prepares. The candidate's own one-point gain must be positive for it to be chosen at all."""
         names = list(self.spec.parameters)
-        out = []
-        for k, (t, p, _drive) in enumerate(self.candidates):
-            cost, gain, per = self.move_cost_s(t, p), 0.0, {}
-            for key, f in fits.items():
-                method, measure_s = self.measurement(key, k, f.values)
-                cost += measure_s
+        n = len(self.candidates)
+        keys = list(fits)
+        rows = {key: np.empty((n, len(names))) for key in keys}
+        noise = {key: np.empty(n) for key in keys}
+        measure_s = np.zeros(n)
+        for k, (t, _p, _drive) in enumerate(self.candidates):
+            tc = t if math.isfinite(t) else REFERENCE_TEMPERATURE_C
+            for key in keys:
+                f = fits[key]
+                method, seconds = self.measurement(key, k, f.values)
+                measure_s[k] += seconds
                 inv_i, inv_a = self._terms[key]
-                tc = t if math.isfinite(t) else REFERENCE_TEMPERATURE_C
-                row = design.sensitivity(names, f.values, inv_i[k], inv_a[k], tc)
-                g = design.gain(f.covariance, row, self._noise(*key, method, f), names, unmet[key])
+                rows[key][k] = design.sensitivity(names, f.values, inv_i[k], inv_a[k], tc)
+                noise[key][k] = self._noise(*key, method, f)
+        here = np.array([self.move_cost_s(t, p) for t, p, _ in self.candidates])
+        between = np.array([[self.move_between_s(a[0], a[1], b[0], b[1]) for b in self.candidates]
+                            for a in self.candidates])  # fmt: skip
+        batches = np.array(design.BATCHES, dtype=float)
+        limits = {key: self._limits(fits[key], unmet[key]) for key in keys}
+        out = []
+        for k in range(n):
+            gain, per = 0.0, {}
+            one = {}
+            for key in keys:
+                g = design.gain(fits[key].covariance, rows[key][k], noise[key][k], names, unmet[key])
                 gain += g.joint
+                one[key] = g
                 per.update({f"{key[0]}/{key[1]}:{name}": v for name, v in g.per_parameter.items()})
-            out.append(design.Score(k, cost, gain, per, gain / max(cost, 1e-9) * 3600.0))
+            best_rate, plan, reach_s, reach_plan = 0.0, (1, -1, 0), math.inf, (1, -1, 0)
+            for m in design.BATCHES:
+                first_cost = here[k] + m * measure_s[k]
+                g1, after = 0.0, {}
+                for key in keys:
+                    sigma = noise[key][k] / math.sqrt(m)
+                    g1 += design.gain(fits[key].covariance, rows[key][k], sigma, names, unmet[key]).joint
+                    after[key] = design.updated(fits[key].covariance, rows[key][k], sigma)
+                rate = g1 / max(first_cost, 1e-9)
+                if rate > best_rate:
+                    best_rate, plan = rate, (m, -1, 0)
+                if first_cost < reach_s and all(_reaches(after[key], limits[key]) for key in keys):
+                    reach_s, reach_plan = first_cost, (m, -1, 0)
+                reached = np.ones((n, len(batches)), dtype=bool)
+                for key in keys:
+                    reached &= design.reaches_batch(after[key], rows[key], noise[key], batches, limits[key])
+                if reached.any():
+                    cost_all = np.where(
+                        reached, first_cost + between[k][:, None] + measure_s[:, None] * batches, np.inf
+                    )
+                    j, b = np.unravel_index(int(np.argmin(cost_all)), cost_all.shape)
+                    if cost_all[j, b] < reach_s:
+                        reach_s, reach_plan = float(cost_all[j, b]), (m, int(j), int(batches[b]))
+                g2 = sum(
+                    design.gains_batch(after[key], rows[key], noise[key], batches, names, unmet[key]) for key in keys
+                )
+                cost2 = first_cost + between[k][:, None] + measure_s[:, None] * batches[None, :]
+                rates = (g1 + g2) / np.maximum(cost2, 1e-9)
+                j, b = np.unravel_index(int(np.argmax(rates)), rates.shape)
+                if rates[j, b] > best_rate:
+                    best_rate, plan = float(rates[j, b]), (m, int(j), int(batches[b]))
+            cost = here[k] + measure_s[k]
+            if math.isfinite(reach_s):
+                plan = reach_plan
+            out.append(design.Score(k, cost, gain, per, best_rate * 3600.0, plan, reach_s))
+        return out
+
+    def _limits(self, fitted: Fitted, unmet: list[str]) -> dict[int, float]:
+        """Parameter position -> the target σ² of each parameter still above target."""
+        names = list(self.spec.parameters)
+        out = {}
+        for name in unmet:
+            target = self.spec.target_of(name)
+            limit = target.limit(fitted.values[name]) if target is not None else math.inf
+            out[names.index(name)] = limit**2
         return out
 
     def _stop(self, base: dict[str, Any], why: str) -> None:
@@ -307,6 +376,10 @@ class AdaptiveChooser:
             self.decisions = list(self.log.decisions)
         else:
             self.decisions.append({**decision, "n": len(self.decisions)})
+
+
+def _reaches(covariance: np.ndarray, limits: dict[int, float]) -> bool:
+    return all(covariance[i, i] <= v for i, v in limits.items())
 
 
 def _flat(unmet: dict[tuple[str, str], list[str]], key: str) -> list[str]:

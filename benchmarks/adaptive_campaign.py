@@ -61,7 +61,7 @@ def calibration(run_path: Path, adaptive_protocol, prepared):
         value = {q: float(mine[mine.quantity == q].value.mean()) for q in ("extra_inverse_q", "air_scale")}
         if prepared.wiring[dut].package == "open":
             value["air_scale"] *= gauge_factor(mine, points[points.device == dut], prepared.wiring[dut])
-        out[dut] = (f.values, f.sigmas, value)
+        out[dut] = (f.values, f.full_sigmas, value)
     return out, sum(o.duration_s for o in observations), len(observations)
 
 

@@ -69,7 +69,8 @@ class Fitted:
     covariance: np.ndarray
     inflation: float  # χ²_red where above 1: future points are that much noisier than stated
     n: int
-    ok: bool
+    ok: bool  # a fit with a point to spare beyond its parameters, even without its most influential one
+    full_sigmas: dict[str, float]  # the calibration's own σ (with every point)
 
 
 class AdaptiveChooser:
@@ -140,7 +141,7 @@ class AdaptiveChooser:
                                 terms={"extra_inverse_q_per_k": t - REFERENCE_TEMPERATURE_C})  # fmt: skip
                 if fit.ok and fit.covariance is not None:
                     inflation = fit.chi2_red if "inflated" in fit.sigma_from else 1.0
-                    return Fitted(dict(fit.values), dict(fit.sigmas), fit.covariance, inflation, len(obs), True)
+                    return self._without_one(fit, inv_i, inv_a, t, sig, prior, inflation, len(obs))
             rows = np.array(
                 [design.sensitivity(names, nominal, a, b, c) for a, b, c in zip(inv_i, inv_a, t, strict=True)]
             )
@@ -148,7 +149,44 @@ class AdaptiveChooser:
         else:
             info = design.information(np.zeros((0, len(names))), np.zeros(0), prior)
         cov = np.linalg.inv(info)
-        return Fitted({k: nominal[k] for k in names}, {k: math.inf for k in names}, cov, 1.0, len(obs), False)
+        infinite = {k: math.inf for k in names}
+        return Fitted({k: nominal[k] for k in names}, infinite, cov, 1.0, len(obs), False, dict(infinite))
+
+    def _without_one(self, fit: Any, inv_i: np.ndarray, inv_a: np.ndarray, t: np.ndarray, sig: np.ndarray,
+                     prior: np.ndarray, inflation: float, n: int) -> Fitted:  # fmt: skip
+        """The fit, with the σ and covariance it would have without its most influential point.
+
+        No parameter counts as pinned by one measurement: the σ compared with the targets, and the
+        covariance the choice works from, are those of the linearised fit without the point whose removal
+        hurts the targets most (for each point i, the information less rᵢrᵢᵀ/σᵢ²). A repeat where a single
+        point carries a parameter is then what teaches the most."""
+        names = list(self.spec.parameters)
+        values = dict(fit.values)
+        rows = np.array([design.sensitivity(names, values, a, b, c) for a, b, c in zip(inv_i, inv_a, t, strict=True)])
+        scale = max(inflation, 1.0)
+        info = design.information(rows, sig, prior)
+        limits = np.array([
+            (target.limit(values[name]) if (target := self.spec.target_of(name)) is not None else math.inf)
+            for name in names
+        ])  # fmt: skip
+        worst, worst_cov = -1.0, None
+        for i in range(len(rows)):
+            less = info - np.outer(rows[i], rows[i]) / sig[i] ** 2
+            try:
+                cov = np.linalg.inv(less) * scale
+            except np.linalg.LinAlgError:
+                continue
+            badness = float(np.max(np.sqrt(np.clip(np.diag(cov), 0, None)) / limits))
+            if badness > worst:
+                worst, worst_cov = badness, cov
+        if worst_cov is None or n <= len(names) + 1:
+            worst_cov = np.linalg.inv(info) * scale if worst_cov is None else worst_cov
+            ok = False
+        else:
+            ok = True
+        sigmas = {k: float(math.sqrt(max(worst_cov[j, j], 0.0))) for j, k in enumerate(names)}
+        sigmas = {k: max(v, fit.sigmas[k]) for k, v in sigmas.items()}
+        return Fitted(values, sigmas, worst_cov, inflation, n, ok, dict(fit.sigmas))
 
     def _noise(self, dut: str, mode: str, method: str, fitted: Fitted) -> float:
         """σ(ln Q) expected of a new point: the device's stated σ by this method (median), else the spec's."""
@@ -235,12 +273,13 @@ class AdaptiveChooser:
         estimate, unmet = {}, {}
         for (dut, mode), f in fits.items():
             name = f"{dut}/{mode}"
-            estimate[name] = {p: {"value": float(f.values[p]), "sigma": float(f.sigmas[p])} for p in spec.parameters}
+            estimate[name] = {p: {"value": float(f.values[p]), "sigma": float(f.full_sigmas[p]),
+                                  "sigma_without_one": float(f.sigmas[p])} for p in spec.parameters}  # fmt: skip
             unmet[(dut, mode)] = []
             for target in spec.targets:
                 limit = target.limit(f.values[target.parameter])
                 value, sigma = f.values[target.parameter], f.sigmas[target.parameter]
-                met = bool(f.ok and f.n > len(spec.parameters) and target.met(value, sigma))
+                met = bool(f.ok and target.met(value, sigma))
                 estimate[name][target.parameter].update(target_sigma=float(limit), met=met)
                 if not met:
                     unmet[(dut, mode)].append(target.parameter)

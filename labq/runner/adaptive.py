@@ -313,7 +313,7 @@ class AdaptiveChooser:
                           if v > 5e-4 and k.rsplit(":", 1)[1] in _flat(unmet, k))  # fmt: skip
         why = (
             f"{_setpoint_text(t, p, drive)}: {choice.gain:.3g} nats about the parameters above target in "
-            f"{choice.cost_s:.0f} s ({choice.score:.3g} nats/h, the best of {len(scores)} candidates); "
+            f"{choice.cost_s:.0f} s, the best of {len(scores)} candidates ({_plan_text(choice, self.candidates)}); "
             f"informs {names or 'the parameters above target only jointly (none by 0.05 % alone)'}"
         )
         decision = {**base, "kind": "point", "why": why, "choice": choice.candidate,
@@ -415,6 +415,14 @@ class AdaptiveChooser:
             self.decisions = list(self.log.decisions)
         else:
             self.decisions.append({**decision, "n": len(self.decisions)})
+
+
+def _plan_text(choice: design.Score, candidates: list[tuple[float, float, float]]) -> str:
+    m, j, m2 = choice.plan
+    then = f", then {m2} at {_setpoint_text(*candidates[j])}" if j >= 0 else ""
+    if math.isfinite(choice.reach_s):
+        return f"starts the cheapest plan that meets every target: {m} point(s) here{then}, {choice.reach_s:.0f} s"
+    return f"starts the plan with the most nats per lab hour: {m} point(s) here{then}, {choice.score:.3g} nats/h"
 
 
 def _reaches(covariance: np.ndarray, limits: dict[int, float]) -> bool:

@@ -267,3 +267,15 @@ def test_every_adaptive_number_is_bounded(line, field):
     with pytest.raises(InputError) as err:
         parse_protocol(text, "campaign.toml")
     assert str(err.value).startswith(f"campaign.toml: {field}: "), str(err.value)
+
+
+def test_without_one_no_parameter_rests_on_a_single_measurement():
+    loose = protocol_text(x=3e-8, s=0.01)
+    plain = _chooser(loose)
+    plain.observations = _observations(plain, [0.05, 10.0, 10.0], 2e-6, 0.97, 2e-4)
+    assert plain.next_point() is None and plain.stop_reason == "every target σ is met"
+    strict = _chooser(loose.replace("[adaptive]\n", "[adaptive]\nwithout_one = true\n"))
+    strict.observations = _observations(strict, [0.05, 10.0, 10.0], 2e-6, 0.97, 2e-4)
+    point = strict.next_point()  # x rests on the one plateau point: without it, x is unknown
+    assert point is not None and point.pressure_pa_set != 10.0  # not a third point where s is already known
+    assert strict.decisions[-1]["estimate"]["open1/drive"]["extra_inverse_q"]["met"] is False

@@ -8,6 +8,7 @@
     budget_s = 43200                   # lab seconds: stop when the next point would exceed it
     q_sigma_relative = 0.003           # σ(ln Q) assumed until the device's own points state theirs
     max_points = 200
+    without_one = false                # true: no parameter may rest on one measurement (docs/adaptive.md)
     [adaptive.target]                  # stop when every σ is at or below its target
     extra_inverse_q = 2e-7             # absolute (1/Q)
     air_scale = { relative = 0.01 }    # σ / |value|
@@ -29,7 +30,7 @@ UNITS = {"extra_inverse_q": "1/Q", "air_scale": "x model", "extra_inverse_q_per_
 REFERENCE_TEMPERATURE_C = 20.0  # the temperature coefficient's reference: x(T) = x + x_T·(T − 20 °C)
 # Prior σ of each parameter before any point (the model's gas damping: the calibration's own prior).
 PRIOR_SIGMA = {"extra_inverse_q": 1e-4, "air_scale": 0.05, "extra_inverse_q_per_k": 1e-6}
-ADAPTIVE_KEYS = ("parameters", "target", "budget_s", "q_sigma_relative", "max_points", "prior_sigma")
+ADAPTIVE_KEYS = ("parameters", "target", "budget_s", "q_sigma_relative", "max_points", "prior_sigma", "without_one")
 
 
 @dataclass(frozen=True)
@@ -58,6 +59,7 @@ class AdaptiveSpec:
     q_sigma_relative: float
     max_points: int
     prior_sigma: dict[str, float]
+    without_one: bool = False  # judge the targets on the fit without its most influential point
 
     def target_of(self, name: str) -> Target | None:
         return next((t for t in self.targets if t.parameter == name), None)
@@ -106,4 +108,5 @@ def parse_adaptive(table: Fields) -> AdaptiveSpec:
         q_sigma_relative=table.number("q_sigma_relative", 0.005, positive=True, maximum=1.0),
         max_points=table.integer("max_points", 500, minimum=1, maximum=B.PLAN_POINTS_MAX),
         prior_sigma=prior,
+        without_one=table.boolean("without_one", False),
     )

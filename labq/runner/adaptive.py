@@ -141,7 +141,11 @@ class AdaptiveChooser:
                                 terms={"extra_inverse_q_per_k": t - REFERENCE_TEMPERATURE_C})  # fmt: skip
                 if fit.ok and fit.covariance is not None:
                     inflation = fit.chi2_red if "inflated" in fit.sigma_from else 1.0
-                    return self._without_one(fit, inv_i, inv_a, t, sig, prior, inflation, len(obs))
+                    if spec.without_one:
+                        return self._without_one(fit, inv_i, inv_a, t, sig, prior, inflation, len(obs))
+                    ok = len(obs) > len(names)  # a point to spare: χ² can judge the model
+                    return Fitted(dict(fit.values), dict(fit.sigmas), fit.covariance, inflation, len(obs), ok,
+                                  dict(fit.sigmas))  # fmt: skip
             rows = np.array(
                 [design.sensitivity(names, nominal, a, b, c) for a, b, c in zip(inv_i, inv_a, t, strict=True)]
             )

@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from labq import bounds as B
+from labq.adaptive.spec import AdaptiveSpec, parse_adaptive
 from labq.config import Fields, parse_toml, read_text
 from labq.ranges import RangeError, range_from_toml
 from labq.resources import File
@@ -119,8 +120,11 @@ class Protocol:
     mode: str = "step"  # MODES
     settle_strategy: str = "drift"  # SETTLE_STRATEGIES
     ramp_c_per_min: float = math.nan  # mode = "ramp": the chamber's ramp across the setpoints
+    adaptive: AdaptiveSpec | None = None  # `[adaptive]`: the setpoints are candidates, chosen as the run goes
 
     def plan(self) -> list[PlannedPoint]:
+        if self.adaptive is not None:
+            return []  # decided point by point during the run (labq.runner.adaptive)
         temps = self.temperature_c or (math.nan,)
         pressures = self.pressure_pa or (math.nan,)
         points: list[PlannedPoint] = []
@@ -169,7 +173,7 @@ def load_protocol(path: str | Path | File) -> Protocol:
 def parse_protocol(text: str, source: str) -> Protocol:
     """Check a protocol's text; every problem raises one `InputError` naming `source` and the field."""
     root = Fields(parse_toml(text, source), source)
-    root.reject_unknown(["protocol", "setpoints", "settle", "measure", "search", "limits"])
+    root.reject_unknown(["protocol", "setpoints", "settle", "measure", "search", "limits", "adaptive"])
     head = root.table("protocol")
     head.reject_unknown(
         ["name", "description", "duts", "modes", "package", "repeats", "method", "on_fault", *CAMPAIGN_KEYS]
@@ -205,6 +209,9 @@ def parse_protocol(text: str, source: str) -> Protocol:
     st = root.table("settle", {})
     st.reject_unknown(list(Settle.__dataclass_fields__))
     campaign = _campaign(head, st, sp, temperature_c, pressure_pa)
+    adaptive = parse_adaptive(root.table("adaptive")) if root.has("adaptive") else None
+    if adaptive is not None and campaign["mode"] == "ramp":
+        raise head.error("mode", "an [adaptive] campaign chooses its setpoints one by one: it cannot be a ramp")
     wait = {"nonnegative": True, "maximum": B.WAIT_MAX_S}  # a hold or a wait: 0 up to a week
     timeout = {"positive": True, "maximum": B.WAIT_MAX_S}
     settle = Settle(
@@ -290,6 +297,7 @@ def parse_protocol(text: str, source: str) -> Protocol:
         temperature_limits_c=t_lim,
         pressure_limits_pa=p_lim,
         **campaign,
+        adaptive=adaptive,
     )
 
 

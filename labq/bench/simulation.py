@@ -95,6 +95,42 @@ def _emulator(spec: BenchSpec, inst: InstrumentSpec, lab: Lab) -> Emulator:
         raise InputError(spec.path, f"bad emulator option: {exc}", field=f"instruments.{inst.name}.sim") from None
 
 
+class WorldKeeper:
+    """Keeps a world on a real-time clock current in the background (`labq sim serve`), so a request
+    finds it at most one period behind and its own catch-up is short.
+
+    Every `period_s` (wall) the keeper advances the world toward now in slices of at most `slice_s` of
+    wall time, releasing the world's lock between slices: an instrument's request waits at most one
+    slice. A world that cannot keep up (a fast ramp at a high time scale) falls behind, and the next
+    request catches up the rest itself.
+    """
+
+    def __init__(self, lab: Lab, *, period_s: float = 0.02, slice_s: float = 0.002) -> None:
+        import threading
+
+        self.lab, self.period_s, self.slice_s = lab, float(period_s), float(slice_s)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="labq-sim-keeper", daemon=True)
+
+    def start(self) -> WorldKeeper:
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        lab = self.lab
+        while not self._stop.wait(self.period_s):
+            now = lab.clock.now()
+            while lab.t < now and not self._stop.is_set():
+                lab.advance_to(now, budget_s=self.slice_s)
+                if lab.t < now:
+                    self._stop.wait(0.001)  # let a waiting request take the lock
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=5.0)
+
+
 class InProcessLab:
     """The world and its emulators, registered for the in-process transports until `close()`."""
 

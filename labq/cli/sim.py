@@ -5,7 +5,9 @@ instrument without one, or with port 0, gets any free port. `--port-base N` puts
 N+1, … in bench order instead, and `--port-base 0` on free ports, so two servers on one machine never
 collide. Every address is printed on stdout and, with `--addresses-json`, written as
 `{"instruments": {NAME: {model, host, port, visa, serial_url}}}` (plus `"clock": {"time_scale",
-"epoch_wall_s"}`, so a client can share the server's lab time). Stops cleanly on Ctrl-C or SIGTERM.
+"epoch_wall_s"}`, so a client can share the server's lab time). A background keeper (`WorldKeeper`) holds
+the world within 20 ms of wall time of now, so a request never waits for a long catch-up. Stops
+cleanly on Ctrl-C or SIGTERM.
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ def serve(
 ) -> None:
     """Serve every instrument of the bench's simulated lab on its own TCP port until Ctrl-C or SIGTERM."""
     from labq.bench import build_emulators, load_bench
+    from labq.bench.simulation import WorldKeeper
     from labq.clock import ScaledClock
     from labq.sim_instruments.transports.tcp import TcpLab
 
@@ -58,7 +61,7 @@ def serve(
     if not scale > 0:
         raise InputError("--time-scale", f"must be > 0, not {scale:g}")
     clock = ScaledClock(scale)
-    _lab, emulators = build_emulators(spec, clock)
+    lab, emulators = build_emulators(spec, clock)
     if port_base and port_base + len(spec.instruments) - 1 > 65535:
         raise InputError("--port-base", f"{port_base} leaves no room for {len(spec.instruments)} ports below 65536")
     instruments = enumerate(spec.instruments.items())
@@ -68,6 +71,7 @@ def serve(
         ports = server.start()
     except OSError as exc:
         raise InputError(str(bench), f"cannot listen on {host}: {exc}") from None
+    keeper = WorldKeeper(lab).start()  # the world current in the background: every request short
 
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
@@ -82,6 +86,7 @@ def serve(
         while not stop.wait(0.5):
             pass
     finally:
+        keeper.close()
         server.close()
         for sig, handler in previous.items():
             signal.signal(sig, handler)

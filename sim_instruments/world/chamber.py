@@ -226,6 +226,35 @@ class Chamber:
             _, text, shutdown = self._scheduled.pop(0)
             self._alarm(text, shutdown)
 
+    def temperature_rate_bound_k_per_s(self) -> float:
+        """A bound on |d'|, the device temperature's rate, from now until the next event (lab stepping).
+
+        The device lags the air at first order, so |d'| never exceeds the larger of its present rate and
+        the air's rate bound; the air moves at most at the ramp rate while ramping, at its present speed,
+        or (settling toward a reference or ambient) as a 2nd-order loop does: ≤ ω·|offset|/2. The
+        fluctuation adds 3σ/τ_d (a 3σ bound of the part of d' it drives)."""
+        p = self.params
+        x, v, r, f, d = (float(c) for c in self._s)
+        tau_d = p.device_time_constant_s
+        air = abs(v)
+        if self._mode == "CONSTANT":
+            ref = r
+            if p.ramp_c_per_min is None:
+                ref = self._target()
+            elif self._target() != r:
+                air = max(air, p.ramp_c_per_min / 60.0)
+            air = max(air, 0.5 * abs(ref - x) / p.response_time_s)
+        else:
+            air = max(air, abs(x - p.ambient_c) / p.off_time_constant_s)
+        return max(abs(x + f - d) / tau_d, air) + 3.0 * p.fluctuation_k / tau_d
+
+    def next_event_s(self) -> float:
+        """The next instant the dynamics change by themselves (a ramp's end, a scheduled alarm), or inf."""
+        due = self._scheduled[0][0] if self._scheduled else math.inf
+        if self._mode == "CONSTANT" and self.params.ramp_c_per_min is not None and self._target() != self._s[_R]:
+            due = min(due, self.ramp_finished_at_s())
+        return due
+
     def ramp_finished_at_s(self) -> float:
         """When the reference reaches the (reachable) setpoint, at the present ramp rate."""
         gap = abs(self._target() - self._s[_R])

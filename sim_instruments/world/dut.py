@@ -18,9 +18,11 @@ from labq.errors import InputError
 from labq.model import Device, budget, resonance_frequency_hz
 
 PACKAGES = ("open", "sealed")
-TEMPERATURE_STEP_K = 1e-3  # re-evaluate f0 and Q past this device-temperature change (0.12 mHz at 4 kHz)
-Q_TEMPERATURE_STEP_K = 50e-3  # re-evaluate Q (the model) past this change
-PRESSURE_STEP = 1e-3  # ... or this relative change of the gas pressure
+TEMPERATURE_STEP_K = 2e-4  # f0 is evaluated on this grid of the device temperature (25 µHz at 4 kHz)
+Q_TEMPERATURE_STEP_K = 0.1  # Q (the model) on this one (Q moves ~0.5 %/K: ±2.5e-4 of Q)
+PRESSURE_STEP = 1e-3  # ... and on this grid of ln(gas pressure)
+SENSITIVITY_STEP_K = 1.0  # re-evaluate the sensitivities (for the step rule) past this change ...
+SENSITIVITY_PRESSURE_STEP = 0.2  # ... or this relative change of the gas pressure
 
 
 @dataclass(frozen=True)
@@ -85,6 +87,7 @@ class SimDut:
     version: int = 0  # counts re-evaluations, so a probe knows when to rebuild its system
     _at: tuple[float, float] | None = None  # (T, P) of the last Q evaluation
     _f0_at: float = math.nan  # T of the last f0 evaluation
+    _sens: tuple[float, float, float, float, float] | None = None  # (T, P, |∂f0/∂T|/Δf, |∂lnQ/∂T|, |∂lnQ/∂lnP|)
 
     def __post_init__(self) -> None:
         if self.package not in PACKAGES:
@@ -135,29 +138,53 @@ class SimDut:
 
     # -- what the resonator is stepped with ------------------------------------------------------
     def update(self, temperature_c: float, chamber_pressure_pa: float) -> bool:
-        """Re-evaluate f0 past a 1 mK change of the device temperature, and Q (the costly model) past
-        50 mK (Q moves ~0.4 %/K: 2e-4) or a 0.1 % change of the gas pressure; True if anything changed."""
+        """Re-evaluate f0 on a 0.2 mK grid of the device temperature (25 µHz at 4 kHz, 0.1 % of the
+        narrowest linewidth), and Q (the costly model) on a 0.1 K grid (Q moves ~0.5 %/K: ±2.5e-4) and a
+        0.1 % grid of the gas pressure; True if anything changed. A grid, not a threshold, so the
+        parameters round to the nearest point instead of lagging behind a drift."""
         p_gas = 0.0 if self.package == "sealed" else chamber_pressure_pa
-        new_q = self._at is None or (
-            abs(temperature_c - self._at[0]) >= Q_TEMPERATURE_STEP_K
-            or abs(p_gas - self._at[1]) > PRESSURE_STEP * max(self._at[1], 1e-9)
-        )
-        new_f0 = new_q or abs(temperature_c - self._f0_at) >= TEMPERATURE_STEP_K
-        if not new_f0:
+        t_f0 = TEMPERATURE_STEP_K * round(temperature_c / TEMPERATURE_STEP_K)
+        t_q = Q_TEMPERATURE_STEP_K * round(temperature_c / Q_TEMPERATURE_STEP_K)
+        p_q = math.exp(PRESSURE_STEP * round(math.log(p_gas) / PRESSURE_STEP)) if p_gas > 0 else 0.0
+        new_q = self._at != (t_q, p_q)
+        if not new_q and t_f0 == self._f0_at:
             return False
-        if new_q:
-            self._at = (temperature_c, p_gas)
-        self._f0_at = temperature_c
+        self._at, self._f0_at = (t_q, p_q), t_f0
         self.version += 1
+        p_q_chamber = chamber_pressure_pa if p_gas == 0.0 else p_q
         for m, mode in self.device.modes.items():
             old = self.modes.get(m)
             self.modes[m] = ModeState(
-                f0_hz=self.true_f0_hz(m, temperature_c),
-                q=self.true_q(m, temperature_c, chamber_pressure_pa) if new_q or old is None else old.q,
+                f0_hz=self.true_f0_hz(m, t_f0),
+                q=self.true_q(m, t_q, p_q_chamber) if new_q or old is None else old.q,
                 effective_mass_kg=mode.effective_mass_kg,
                 coupling=self.coupling.get(m, 0.0),
             )
         return True
+
+    def step_rates(self, temperature_c: float, chamber_pressure_pa: float) -> tuple[float, float, float]:
+        """The sensitivities the lab's step rule needs, worst over the modes the drive reaches:
+        (|∂f0/∂T| in linewidths per K, |∂ln Q/∂T| per K, |∂ln Q/∂ln P| of the chamber pressure).
+        Central differences (±0.5 K, ±10 %), re-evaluated past a 1 K or 20 % change."""
+        p_gas = 0.0 if self.package == "sealed" else chamber_pressure_pa
+        at = self._sens
+        if at is None or abs(temperature_c - at[0]) > SENSITIVITY_STEP_K or (
+            abs(p_gas - at[1]) > SENSITIVITY_PRESSURE_STEP * max(at[1], 1e-12)
+        ):
+            f0_lw = lnq_t = lnq_p = 0.0
+            t, p = temperature_c, chamber_pressure_pa
+            for m in self.device.modes:
+                if self.coupling.get(m, 0.0) == 0.0:
+                    continue
+                q = self.true_q(m, t, p)
+                linewidth = self.true_f0_hz(m, t) / q
+                f0_lw = max(f0_lw, abs(self.true_f0_hz(m, t + 0.5) - self.true_f0_hz(m, t - 0.5)) / linewidth)
+                lnq_t = max(lnq_t, abs(math.log(self.true_q(m, t + 0.5, p) / self.true_q(m, t - 0.5, p))))
+                if self.package == "open" and p > 0:
+                    dq = math.log(self.true_q(m, t, p * 1.1) / self.true_q(m, t, p / 1.1))
+                    lnq_p = max(lnq_p, abs(dq) / (2 * math.log(1.1)))
+            at = self._sens = (temperature_c, p_gas, f0_lw, lnq_t, lnq_p)
+        return at[2], at[3], at[4]
 
     def feedthrough(self, frequency_hz: float) -> complex:
         return self.feedthrough_v_per_v + self.feedthrough_slope_per_hz * (frequency_hz - self.feedthrough_reference_hz)

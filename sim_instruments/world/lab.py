@@ -5,14 +5,17 @@
     lab.probe("lockin").set_drive(4000.0, 0.5); lab.truth()
 
 Every getter first brings the whole world to `clock.now()` (`sync`), advancing chamber, vacuum and
-probes in lockstep in steps of at most `max_step_s`, so the DUTs' f0 and Q follow the device
-temperature during long waits. Emulators that sample at exact instants call `advance_to(t)` for t ≤ now.
+probes in lockstep in exact steps whose length the physics sets (`_step_limit_s`): short while the
+device temperature or the pressure moves the DUTs' f0 and Q appreciably within what a probe remembers,
+one step over a quiet hour (docs/simulation.md#the-step-rule). Emulators that sample at exact instants
+call `advance_to(t)` for t ≤ now.
 """
 
 from __future__ import annotations
 
 import math
 import threading
+import time
 from collections.abc import Mapping
 from dataclasses import fields
 from typing import Any, Protocol
@@ -29,7 +32,9 @@ from labq.errors import InputError
 from labq.model import Device, load_device
 
 DEFAULT_DEVICE = "data/devices/mcvg_2018.toml"
-MAX_STEP_S = 1.0  # the longest exact step taken at one set of DUT parameters
+MAX_STEP_S = math.inf  # an upper bound on a step (bench `[simulation] max_step_s`); the rule sets it
+F0_TOLERANCE_LINEWIDTHS = 0.1  # f0 may move this fraction of its linewidth within a step (or memory)
+Q_TOLERANCE = 1e-2  # ... and Q this fraction of itself (docs/simulation.md#the-step-rule)
 
 _DUT_KEYS = (
     "device",
@@ -170,7 +175,7 @@ class Lab:
             duts=duts,
             spread=spread,
             gauge_factors=gauges,
-            max_step_s=sim.number("max_step_s", MAX_STEP_S, positive=True),
+            max_step_s=sim.number("max_step_s", positive=True) if sim.has("max_step_s") else MAX_STEP_S,
         )
 
     # -- the interface emulators use -------------------------------------------------------------
@@ -183,35 +188,81 @@ class Lab:
         if sampler not in self._samplers:
             self._samplers.append(sampler)
 
-    def advance_to(self, t: float) -> None:
+    def advance_to(self, t: float, budget_s: float | None = None) -> None:
         """Advance chamber, vacuum and every probe exactly to clock time `t` (never backwards),
-        stopping at every sampler's instants on the way."""
+        stopping at every sampler's instants on the way. `budget_s`: stop early, between two exact
+        steps, once that much wall time is spent (a background keeper's slice; `self.t` says where)."""
         with self._lock:
-            self._advance_to(t)
+            self._advance_to(t, budget_s)
 
-    def _advance_to(self, t: float) -> None:
+    def _advance_to(self, t: float, budget_s: float | None = None) -> None:
+        deadline = None if budget_s is None else time.perf_counter() + budget_s
         self._run_due_samplers()
         while t > self.t:
-            stop = t
+            if deadline is not None and time.perf_counter() > deadline:
+                return  # a keeper's slice of work is spent; the world is consistent at self.t
+            stop = min(t, self.chamber.next_event_s())
+            sampling = False
             for s in self._samplers:
                 due = s.next_sample_s()
-                if due is not None and self.t < due < stop:
-                    stop = due
-            # Probes need the DUT parameters refreshed along the way: equal pieces of at most max_step_s
-            # (equal, so that one cached step serves them all); the chamber alone steps exactly.
-            if self._probes and stop - self.t > self.max_step_s:
-                end = self.t + (stop - self.t) / math.ceil((stop - self.t) / self.max_step_s)
-            else:
-                end = stop
-            _, device_c = self.chamber.peek()
-            for probe in self._probes.values():
-                version = probe.dut.version if probe.dut is not None else 0
-                probe.advance(end, device_c, version)
-            self.chamber.advance(end)
-            self.vacuum.advance(end)
-            self.t = end
-            self._update_duts()
+                if due is not None:
+                    sampling = True
+                    if self.t < due < stop:
+                        stop = due
+            # Equal pieces within the step rule's limit, so that one cached exact step serves them all.
+            remaining = stop - self.t
+            limit = min(self._step_limit_s(sampling), self.max_step_s)
+            end = stop if remaining <= limit else self.t + remaining / math.ceil(remaining / limit)
+            self._step(end)
             self._run_due_samplers()
+
+    def _step_limit_s(self, sampling: bool) -> float:
+        """The longest step from now within which no probe's DUT parameters move by more than their
+        tolerance, in the part of the past the probe remembers (docs/simulation.md#the-step-rule)."""
+        limit = math.inf
+        rate_t = rate_p = None
+        for probe in self._probes.values():
+            dut = probe.dut
+            if dut is None or not dut.modes:
+                continue
+            if rate_t is None:
+                rate_t = self.chamber.temperature_rate_bound_k_per_s()
+                rate_p = self.vacuum.log_rate_bound_per_s()
+            f0_lw_per_k, lnq_per_k, lnq_per_lnp = dut.step_rates(self.chamber.peek()[1], self.vacuum._p)
+            # Fractions of each tolerance used per second; the Q fractions add (both move Q).
+            used = max(
+                rate_t * f0_lw_per_k / F0_TOLERANCE_LINEWIDTHS,
+                (rate_t * lnq_per_k + rate_p * lnq_per_lnp) / Q_TOLERANCE,
+            )
+            if used <= 0.0:
+                continue
+            memory = math.inf if (probe.integrator and sampling) else probe.memory_s()
+            if used * memory <= 1.0:
+                continue  # a quiet world: whatever the step, the remembered drift is within tolerance
+            limit = min(limit, 1.0 / used)
+        return limit
+
+    def _step(self, end: float) -> None:
+        """One exact step: chamber and vacuum first, then every probe with its DUT's parameters at the
+        temperature and pressure it remembers over the step (the midpoint for a short step)."""
+        h = end - self.t
+        t0_c, p0 = self.chamber.peek()[1], self.vacuum._p
+        self.chamber.advance(end)
+        self.vacuum.advance(end)
+        t1_c, p1 = self.chamber.peek()[1], self.vacuum._p
+        for probe in self._probes.values():
+            dut = probe.dut
+            if dut is None:
+                probe.advance(end, t1_c, 0)
+                continue
+            back = _remembered_lag(h, probe.memory_s()) / h
+            dut.update(t1_c - (t1_c - t0_c) * back, p1 - (p1 - p0) * back)
+            probe.advance(end, t1_c, dut.version)
+        self.t = end
+        wired = {p.dut.name for p in self._probes.values() if p.dut is not None}
+        for d in self.duts.values():
+            if d.name not in wired:
+                d.update(t1_c, p1)
 
     def _run_due_samplers(self) -> None:
         for s in self._samplers:
@@ -334,3 +385,17 @@ def _per_mode(value: Any, drawn: dict[str, float], source: str, field: str) -> d
             out[k] = float(v)
         return out
     raise InputError(source, f"must be a number or a table per mode, not {value!r}", field=field)
+
+
+def _remembered_lag(h_s: float, memory_s: float) -> float:
+    """How far before a step's end lie the parameters a probe's state remembers, for a linear drift:
+    the mean age under the kernel e^{−age/τ} cut at the step's length, τ − h/(e^{h/τ} − 1); h/2 (the
+    midpoint) for a short step, τ for a long one."""
+    if memory_s <= 0.0 or h_s <= 0.0:
+        return 0.5 * max(h_s, 0.0)
+    x = h_s / memory_s
+    if x < 1e-6:
+        return 0.5 * h_s
+    if x > 700.0:
+        return memory_s
+    return memory_s - h_s / math.expm1(x)

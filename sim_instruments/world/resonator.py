@@ -126,6 +126,12 @@ class Probe:
             v += self.dut.readout_v_per_m / SQRT2 * self._exact_amplitude_m(st, w)
         return complex(v)
 
+    def memory_s(self) -> float:
+        """How long the outputs remember the past: the slowest envelope's decay time 2/γ = Q/(π f0) plus
+        the filter's n·T (the integrator, read only as a difference across a sweep point, not counted)."""
+        ring = max((2.0 / self.dut.modes[m].gamma_per_s for m in self.modes), default=0.0) if self.dut else 0.0
+        return ring + self.stages * self.time_constant_s
+
     # -- dynamics ------------------------------------------------------------------------------
     def _now(self) -> None:
         if self._sync is not None:

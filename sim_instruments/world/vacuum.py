@@ -88,6 +88,17 @@ class Vacuum:
         c, s = self.conductance_m3_per_s, self._speed()
         return self.params.volume_m3 / (c + s) if c + s > 0 else math.inf
 
+    def log_rate_bound_per_s(self) -> float:
+        """A bound on |d ln P/dt| from now on (lab stepping): the first-order approach to equilibrium
+        only slows down, |P − P_eq|/(P·τ); with nothing pumping, the base load's q/(V·P)."""
+        c, s = self.conductance_m3_per_s, self._speed()
+        if self._p <= 0:
+            return math.inf
+        if c + s > 0:
+            p_eq = (c * self.params.atmosphere_pa + self._q_base()) / (c + s)
+            return abs(self._p - p_eq) * (c + s) / (self.params.volume_m3 * self._p)
+        return self._q_base() / (self.params.volume_m3 * self._p)
+
     def _speed(self) -> float:
         return self.params.pump_speed_m3_per_s if self.pump_on else 0.0
 

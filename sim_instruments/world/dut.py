@@ -18,7 +18,7 @@ from labq.errors import InputError
 from labq.model import Device, budget, resonance_frequency_hz
 
 PACKAGES = ("open", "sealed")
-TEMPERATURE_STEP_K = 2e-4  # f0 is evaluated on this grid of the device temperature (25 µHz at 4 kHz)
+TEMPERATURE_STEP_K = 5e-4  # f0 is evaluated on this grid of the device temperature (62 µHz at 4 kHz)
 Q_TEMPERATURE_STEP_K = 0.1  # Q (the model) on this one (Q moves ~0.5 %/K: ±2.5e-4 of Q)
 PRESSURE_STEP = 1e-3  # ... and on this grid of ln(gas pressure)
 SENSITIVITY_STEP_K = 1.0  # re-evaluate the sensitivities (for the step rule) past this change ...
@@ -138,7 +138,7 @@ class SimDut:
 
     # -- what the resonator is stepped with ------------------------------------------------------
     def update(self, temperature_c: float, chamber_pressure_pa: float) -> bool:
-        """Re-evaluate f0 on a 0.2 mK grid of the device temperature (25 µHz at 4 kHz, 0.1 % of the
+        """Re-evaluate f0 on a 0.5 mK grid of the device temperature (62 µHz at 4 kHz, 0.24 % of the
         narrowest linewidth), and Q (the costly model) on a 0.1 K grid (Q moves ~0.5 %/K: ±2.5e-4) and a
         0.1 % grid of the gas pressure; True if anything changed. A grid, not a threshold, so the
         parameters round to the nearest point instead of lagging behind a drift."""

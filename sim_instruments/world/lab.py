@@ -197,6 +197,8 @@ class Lab:
 
     def _advance_to(self, t: float, budget_s: float | None = None) -> None:
         deadline = None if budget_s is None else time.perf_counter() + budget_s
+        refresh_at: float | None = None
+        limit, limit_sampling = math.inf, False
         self._run_due_samplers()
         while t > self.t:
             if deadline is not None and time.perf_counter() > deadline:
@@ -210,8 +212,12 @@ class Lab:
                     if self.t < due < stop:
                         stop = due
             # Equal pieces within the step rule's limit, so that one cached exact step serves them all.
+            # The limit follows rates that change over many steps: it is re-evaluated at every call
+            # (a command may have changed them) and after a quarter of itself (a sampler's many steps).
+            if refresh_at is None or self.t >= refresh_at or sampling != limit_sampling:
+                limit, limit_sampling = min(self._step_limit_s(sampling), self.max_step_s), sampling
+                refresh_at = self.t + 0.25 * limit
             remaining = stop - self.t
-            limit = min(self._step_limit_s(sampling), self.max_step_s)
             end = stop if remaining <= limit else self.t + remaining / math.ceil(remaining / limit)
             self._step(end)
             self._run_due_samplers()

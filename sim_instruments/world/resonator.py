@@ -53,6 +53,7 @@ class Probe:
         self.modes = list(dut.device.modes) if dut is not None else []
         self._s = np.zeros(len(self.modes) + self.stages, dtype=complex)
         self._steppers: dict[tuple, LinearStepper] = {}
+        self._memory: tuple[tuple, float] | None = None  # (version, stages, T) -> memory_s
 
     # -- what emulators call ---------------------------------------------------------------------
     def set_drive(
@@ -129,8 +130,12 @@ class Probe:
     def memory_s(self) -> float:
         """How long the outputs remember the past: the slowest envelope's decay time 2/γ = Q/(π f0) plus
         the filter's n·T (the integrator, read only as a difference across a sweep point, not counted)."""
-        ring = max((2.0 / self.dut.modes[m].gamma_per_s for m in self.modes), default=0.0) if self.dut else 0.0
-        return ring + self.stages * self.time_constant_s
+        key = (self.dut.version if self.dut is not None else 0, self.stages, self.time_constant_s)
+        if self._memory is None or self._memory[0] != key:
+            dut = self.dut
+            ring = max((2.0 / dut.modes[m].gamma_per_s for m in self.modes), default=0.0) if dut else 0.0
+            self._memory = (key, ring + self.stages * self.time_constant_s)
+        return self._memory[1]
 
     # -- dynamics ------------------------------------------------------------------------------
     def _now(self) -> None:

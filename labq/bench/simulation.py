@@ -101,14 +101,17 @@ class WorldKeeper:
 
     Every `period_s` (wall) the keeper advances the world toward now in slices of at most `slice_s` of
     wall time, releasing the world's lock between slices: an instrument's request waits at most one
-    slice. A world that cannot keep up (a fast ramp at a high time scale) falls behind, and the next
-    request catches up the rest itself.
+    slice. `lock`: the transport's own lock, held too, so that the world (and the samplers the emulators
+    registered in it) moves only between two requests, never in the middle of one. A world that cannot
+    keep up (a fast ramp at a high time scale) falls behind, and the next request catches up the rest.
     """
 
-    def __init__(self, lab: Lab, *, period_s: float = 0.02, slice_s: float = 0.002) -> None:
+    def __init__(self, lab: Lab, *, lock: Any = None, period_s: float = 0.02, slice_s: float = 0.002) -> None:
+        import contextlib
         import threading
 
         self.lab, self.period_s, self.slice_s = lab, float(period_s), float(slice_s)
+        self._lock = lock if lock is not None else contextlib.nullcontext()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="labq-sim-keeper", daemon=True)
 
@@ -121,7 +124,8 @@ class WorldKeeper:
         while not self._stop.wait(self.period_s):
             now = lab.clock.now()
             while lab.t < now and not self._stop.is_set():
-                lab.advance_to(now, budget_s=self.slice_s)
+                with self._lock:
+                    lab.advance_to(now, budget_s=self.slice_s)
                 if lab.t < now:
                     self._stop.wait(0.001)  # let a waiting request take the lock
 

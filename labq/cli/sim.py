@@ -71,7 +71,9 @@ def serve(
         ports = server.start()
     except OSError as exc:
         raise InputError(str(bench), f"cannot listen on {host}: {exc}") from None
-    keeper = WorldKeeper(lab).start()  # the world current in the background: every request short
+    # The world current in the background, so every request is short; it takes the server's lock too,
+    # so that the world never moves in the middle of an exchange.
+    keeper = WorldKeeper(lab, lock=server.lock).start()
 
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}

@@ -34,6 +34,7 @@ from labq.model import Device, load_device
 DEFAULT_DEVICE = "data/devices/mcvg_2018.toml"
 MAX_STEP_S = math.inf  # an upper bound on a step (bench `[simulation] max_step_s`); the rule sets it
 F0_TOLERANCE_LINEWIDTHS = 0.1  # f0 may move this fraction of its linewidth within a step (or memory)
+MIN_STEP_S = 1e-6  # the rule's floor
 Q_TOLERANCE = 1e-2  # ... and Q this fraction of itself (docs/simulation.md#the-step-rule)
 
 _DUT_KEYS = (
@@ -203,7 +204,10 @@ class Lab:
         while t > self.t:
             if deadline is not None and time.perf_counter() > deadline:
                 return  # a keeper's slice of work is spent; the world is consistent at self.t
-            stop = min(t, self.chamber.next_event_s())
+            stop = t
+            event = self.chamber.next_event_s()
+            if self.t < event < stop:  # an alarm already due is the chamber's own first act
+                stop = event
             sampling = False
             for s in self._samplers:
                 due = s.next_sample_s()
@@ -215,7 +219,9 @@ class Lab:
             # The limit follows rates that change over many steps: it is re-evaluated at every call
             # (a command may have changed them) and after a quarter of itself (a sampler's many steps).
             if refresh_at is None or self.t >= refresh_at or sampling != limit_sampling:
-                limit, limit_sampling = min(self._step_limit_s(sampling), self.max_step_s), sampling
+                # Never below 1 µs, so that a rate bound of inf (a pressure of 0) still makes progress.
+                limit = max(min(self._step_limit_s(sampling), self.max_step_s), MIN_STEP_S)
+                limit_sampling = sampling
                 refresh_at = self.t + 0.25 * limit
             remaining = stop - self.t
             end = stop if remaining <= limit else self.t + remaining / math.ceil(remaining / limit)

@@ -60,8 +60,10 @@ class Measure:
 
     drive_v: tuple[float, ...] = (0.5,)
     ringdown_min_q: float = 2e4  # `auto`: ring-down from this predicted Q (below it a sweep integrates longer)
-    ringdown_excite_tau: float = 5.0
-    ringdown_record_tau: float = 5.0
+    # 2τ + 3τ: 38 s a point at Q 1e5, 4 kHz, 0.027 % RMS, σ honest (5τ + 5τ: 75 s, 0.015 %);
+    # benchmarks/measurement_time.py, docs/fitting.md
+    ringdown_excite_tau: float = 2.0  # the amplitude at the cut: 1 − e^(−2) = 86 % of the steady state
+    ringdown_record_tau: float = 3.0  # 95 % of the decay's information on τ; the rest is noise floor
     sweep_points: int = 31
     sweep_span_linewidths: float = 6.0  # full span in linewidths Γ = f0/Q (±3Γ)
     sweep_settle_tau: float = 5.0  # wait after each step ...

@@ -130,13 +130,17 @@ def test_duffing_and_nonlinear_damping_follow_the_steady_state_amplitude():
     hidden = {"nonlinear_inverse_q_per_um2": eta, "duffing_ppm_per_um2": kappa}
     lab = _lab({"duffing": True}, hidden=hidden, package="sealed")  # Q ≈ 4e4 whatever the chamber's pressure
     dut, probe = lab.duts["g"], lab.probe("lockin1")
-    t = dut._f0_at  # the device temperature of the last evaluation
-    q_lin = _today_q(dut, t, 0.0)
+    t = dut._f0_at  # the device temperature of the last f0 evaluation (Q's is on a coarser grid)
+    t_q = dut._at[0]
+    q_lin = _today_q(dut, t_q, 0.0)
     m = dut.device.modes["drive"]
-    w0 = 2 * math.pi * float(resonance_frequency_hz(dut.device, "drive", t))
+    w0 = 2 * math.pi * float(resonance_frequency_hz(dut.device, "drive", t_q))
     qs, f0s = [], []
     for drive in (0.25, 1.0):
         probe.set_drive(4000.0, drive)
+        t, t_q = dut._f0_at, dut._at[0]  # (setting the drive may bring the world, and its temperature, to now)
+        q_lin = _today_q(dut, t_q, 0.0)
+        w0 = 2 * math.pi * float(resonance_frequency_hz(dut.device, "drive", t_q))
         q, f0 = dut.modes["drive"].q, dut.modes["drive"].f0_hz
         a_um = dut._amplitude_um["drive"]
         force = dut.drive_force_n_per_v * math.sqrt(2) * drive  # coupling 1 on the drive mode

@@ -237,9 +237,8 @@ def _chooser(prepared: Prepared, writer: Any) -> Any:
         return None
     from labq.runner.adaptive import AdaptiveChooser, observation_of
     from labq.store.decisions import DecisionLog
-    from labq.store.reader import Run
 
-    stored = Run._load(writer.path, writer._f).points  # through the writer's own handle, as it reads itself
+    stored = writer.read_back().points
     observations = [observation_of(row) for row in stored.itertuples() if row.index in writer.completed]
     return AdaptiveChooser(prepared.protocol, prepared.bench_spec, prepared.wiring, DecisionLog(writer), observations)
 

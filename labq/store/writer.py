@@ -189,6 +189,10 @@ class RunWriter:
         """Plan indices of the points stored and committed so far."""
         return frozenset(self._completed)
 
+    def read_back(self) -> Run:
+        """The committed points as a reader sees them, through this writer's own handle."""
+        return Run.read(self.path, self._f)
+
     def append(self, point: PointRecord, *, _stored_utc: str | None = None) -> None:
         """Store one point; returns once it is flushed and counted as committed.
 

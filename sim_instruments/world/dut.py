@@ -158,9 +158,7 @@ class SimDut:
         self.drive_level_v = float(drive_v)
         if self._at is not None:
             last_t, last_p = self._f0_at, self._at[1]
-            for m in self.device.modes:  # the amplitudes first, so that update()'s f0 uses the new ones
-                self.true_q(m, last_t, last_p)
-            self._at = None
+            self._at = None  # update() evaluates Q (and with it the amplitude) before f0
             self.update(last_t, last_p)
 
     def truth(self, temperature_c: float, chamber_pressure_pa: float) -> dict[str, object]:
@@ -198,9 +196,10 @@ class SimDut:
         p_q_chamber = chamber_pressure_pa if p_gas == 0.0 else p_q
         for m, mode in self.device.modes.items():
             old = self.modes.get(m)
+            q = self.true_q(m, t_q, p_q_chamber) if new_q or old is None else old.q  # first: it sets Duffing's A
             self.modes[m] = ModeState(
                 f0_hz=self.true_f0_hz(m, t_f0),
-                q=self.true_q(m, t_q, p_q_chamber) if new_q or old is None else old.q,
+                q=q,
                 effective_mass_kg=mode.effective_mass_kg,
                 coupling=self.coupling.get(m, 0.0),
             )
@@ -217,6 +216,7 @@ class SimDut:
         ):
             f0_lw = lnq_t = lnq_p = 0.0
             t, p = temperature_c, chamber_pressure_pa
+            amplitudes = dict(self._amplitude_um)  # true_q sets them: these probes must not
             for m in self.device.modes:
                 if self.coupling.get(m, 0.0) == 0.0:
                     continue
@@ -227,6 +227,7 @@ class SimDut:
                 if self.package == "open" and p > 0:
                     dq = math.log(self.true_q(m, t, p * 1.1) / self.true_q(m, t, p / 1.1))
                     lnq_p = max(lnq_p, abs(dq) / (2 * math.log(1.1)))
+            self._amplitude_um = amplitudes
             at = self._sens = (temperature_c, p_gas, f0_lw, lnq_t, lnq_p)
         return at[2], at[3], at[4]
 

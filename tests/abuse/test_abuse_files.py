@@ -340,7 +340,7 @@ def test_disk_full_mid_run_keeps_every_committed_point_and_resumes(
 
     if small_disk.real:  # room for the new file (its written blocks and the writer's spare MiB), not a point more
         first_bytes = image.new_file_image(open_run(pristine_run).metadata, [None])
-        disk = small_disk(image.nonzero_bytes(first_bytes) + image.SPACE_MARGIN_BYTES + 16384)
+        disk = small_disk(image.nonzero_bytes(first_bytes) + image.SPACE_MARGIN_BYTES + 4096)  # one page
         code, _, err = labq("run", tiny_protocol, "--out", disk / "a.h5", "--quiet")
     else:
         disk = small_disk(1 << 40)

@@ -24,8 +24,8 @@ from pathlib import Path
 from typing import Any
 
 import labq.bench
+import labq.runner.campaign as campaign
 import labq.runner.conditions as conditions
-import labq.runner.engine as engine
 import labq.store.image as image
 import labq.store.writer as writer
 from labq.bench.live import Bench
@@ -69,7 +69,7 @@ def _install(phase: str, signum: int, raising: set[str], bench: list[Bench], sen
     labq.bench.open_bench = open_bench
     before(image, "write_image", "create")
     before(conditions, "hold_in_band", "settle")
-    before(engine, "measure_point", "measure")
+    before(campaign, "measure_point", "measure")  # the engine measures through its campaign
     before(writer.RunWriter, "append", "store")
     before(Bench, "safe_state", "safe")
     real_wait = Control.wait

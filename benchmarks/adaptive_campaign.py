@@ -83,8 +83,12 @@ def adaptive_text(name: str, targets: dict[str, float], budget_s: float) -> str:
     """The shipped adaptive protocol with the fixed grid's σ as absolute targets and its lab time as budget."""
     text = builtin("protocol", f"{name}_adaptive").read_text(encoding="utf-8")
     head = text[: text.index("[adaptive]")]
-    lines = ["[adaptive]", 'parameters = ["extra_inverse_q", "air_scale"]', f"budget_s = {budget_s:.1f}",
-             "[adaptive.target]"] + [f"{k} = {v:.6g}" for k, v in targets.items()]  # fmt: skip
+    lines = [
+        "[adaptive]",
+        'parameters = ["extra_inverse_q", "air_scale"]',
+        f"budget_s = {budget_s:.1f}",
+        "[adaptive.target]",
+    ] + [f"{k} = {v:.6g}" for k, v in targets.items()]
     return head + "\n".join(lines) + "\n"
 
 
@@ -107,10 +111,23 @@ def one(test: str, seed: int, folder: Path) -> dict:
         return all(abs(v[p] - tr[p]) <= 2 * s[p] for v, s, tr in result.values() for p in PARAMETERS)
 
     met = all(adaptive[d][1][p] <= targets[p] * (1 + 1e-9) for d in adaptive for p in PARAMETERS)
-    return {"test": test, "seed": seed, "fixed_s": fixed_s, "fixed_n": fixed_n, "adaptive_s": adaptive_s,
-            "adaptive_n": adaptive_n, "ratio": adaptive_s / fixed_s, "met": met, "stop": summary.adaptive_stop,
-            "fixed_truth": within(fixed), "adaptive_truth": within(adaptive), "targets": targets,
-            "wall_s": time.perf_counter() - t0, "fixed": fixed, "adaptive": adaptive}  # fmt: skip
+    return {
+        "test": test,
+        "seed": seed,
+        "fixed_s": fixed_s,
+        "fixed_n": fixed_n,
+        "adaptive_s": adaptive_s,
+        "adaptive_n": adaptive_n,
+        "ratio": adaptive_s / fixed_s,
+        "met": met,
+        "stop": summary.adaptive_stop,
+        "fixed_truth": within(fixed),
+        "adaptive_truth": within(adaptive),
+        "targets": targets,
+        "wall_s": time.perf_counter() - t0,
+        "fixed": fixed,
+        "adaptive": adaptive,
+    }
 
 
 def main() -> None:
@@ -123,30 +140,43 @@ def main() -> None:
     folder = args.out or Path(tempfile.mkdtemp(prefix="labq-adaptive-"))
     folder.mkdir(parents=True, exist_ok=True)
     rows = []
-    print(f"{'test':<12}{'seed':>5} {'fixed h':>8} {'pts':>4} {'adapt h':>8} {'pts':>4} {'ratio':>6} "
-          f"{'met':>4} {'truth2σ fixed/adapt':>20} {'wall s':>7}  stop")  # fmt: skip
+    print(
+        f"{'test':<12}{'seed':>5} {'fixed h':>8} {'pts':>4} {'adapt h':>8} {'pts':>4} {'ratio':>6} "
+        f"{'met':>4} {'truth2σ fixed/adapt':>20} {'wall s':>7}  stop"
+    )
     for test in [args.only] if args.only else list(TESTS):
         for seed in range(args.first_seed, args.first_seed + args.seeds):
             r = one(test, seed, folder)
             rows.append(r)
-            print(f"{test:<12}{seed:>5} {r['fixed_s'] / 3600:>8.2f} {r['fixed_n']:>4} {r['adaptive_s'] / 3600:>8.2f} "
-                  f"{r['adaptive_n']:>4} {r['ratio']:>6.2f} {'yes' if r['met'] else 'no':>4} "
-                  f"{str(r['fixed_truth']) + '/' + str(r['adaptive_truth']):>20} {r['wall_s']:>7.0f}  "
-                  f"{re.sub(r'[:(].*', '', r['stop'])}", flush=True)  # fmt: skip
+            print(
+                f"{test:<12}{seed:>5} {r['fixed_s'] / 3600:>8.2f} {r['fixed_n']:>4} {r['adaptive_s'] / 3600:>8.2f} "
+                f"{r['adaptive_n']:>4} {r['ratio']:>6.2f} {'yes' if r['met'] else 'no':>4} "
+                f"{str(r['fixed_truth']) + '/' + str(r['adaptive_truth']):>20} {r['wall_s']:>7.0f}  "
+                f"{re.sub(r'[:(].*', '', r['stop'])}",
+                flush=True,
+            )
             for dut, (v, s, tr) in r["adaptive"].items():
                 fv, fs, _ = r["fixed"][dut]
-                print("      " + dut + "  " + "  ".join(
-                    f"{p}: fixed {fv[p]:.5g}±{fs[p]:.2g} adaptive {v[p]:.5g}±{s[p]:.2g} truth {tr[p]:.5g}"
-                    for p in PARAMETERS))  # fmt: skip
+                print(
+                    "      "
+                    + dut
+                    + "  "
+                    + "  ".join(
+                        f"{p}: fixed {fv[p]:.5g}±{fs[p]:.2g} adaptive {v[p]:.5g}±{s[p]:.2g} truth {tr[p]:.5g}"
+                        for p in PARAMETERS
+                    )
+                )
     print()
     for test in dict.fromkeys(r["test"] for r in rows):
         mine = [r for r in rows if r["test"] == test]
         ratios = sorted(r["ratio"] for r in mine)
         median = ratios[len(ratios) // 2]
-        print(f"{test}: {len(mine)} seeds; adaptive/fixed lab time median {median:.2f} (max {max(ratios):.2f}); "
-              f"targets met {sum(r['met'] for r in mine)}/{len(mine)}; truth within 2σ: adaptive "
-              f"{sum(r['adaptive_truth'] for r in mine)}/{len(mine)}, fixed {sum(r['fixed_truth'] for r in mine)}"
-              f"/{len(mine)}")  # fmt: skip
+        print(
+            f"{test}: {len(mine)} seeds; adaptive/fixed lab time median {median:.2f} (max {max(ratios):.2f}); "
+            f"targets met {sum(r['met'] for r in mine)}/{len(mine)}; truth within 2σ: adaptive "
+            f"{sum(r['adaptive_truth'] for r in mine)}/{len(mine)}, fixed {sum(r['fixed_truth'] for r in mine)}"
+            f"/{len(mine)}"
+        )
     print(f"run files in {folder}", file=sys.stderr)
     _ = math
 

@@ -57,8 +57,9 @@ def protocol_text(mode: str, temperatures: int) -> str:
     text = builtin("protocol", name).read_text(encoding="utf-8")
     if mode != "d" and temperatures != 11:
         step = 100.0 / (temperatures - 1)
-        text = re.sub(r"temperature_c = \{[^}]*\}", f"temperature_c = {{ start = -40, stop = 60, step = {step:g} }}",
-                      text)  # fmt: skip
+        text = re.sub(
+            r"temperature_c = \{[^}]*\}", f"temperature_c = {{ start = -40, stop = 60, step = {step:g} }}", text
+        )
     if mode == "a":
         text = text.replace('on_fault = "continue"', 'on_fault = "continue"\nsettle = "soak"')
         text = text.replace("[settle]", "[settle]\nsoak_s = 1800")
@@ -85,8 +86,9 @@ def evaluate(path: Path, mode: str, seed: int, wall_s: float) -> Outcome:
     run = open_run(path)
     summary = run_summary(run)
     pts = run.points
-    truth = {int(i): dict(zip(g["quantity"], g["value"], strict=True))
-             for i, g in run.truth_table.groupby("point_index")}  # fmt: skip
+    truth = {
+        int(i): dict(zip(g["quantity"], g["value"], strict=True)) for i, g in run.truth_table.groupby("point_index")
+    }
     device = parse_device(next(iter(run.metadata.device_texts.values())), str(path))
     errors, z = [], []
     for rec in pts.to_dict("records"):
@@ -97,8 +99,15 @@ def evaluate(path: Path, mode: str, seed: int, wall_s: float) -> Outcome:
         assigned = rec["device_temperature_c"] if ramp else rec["temperature_c_set"]
 
         def q_true(temperature_c: float, t: dict = t, mode_name: str = rec["mode"]) -> float:
-            b = budget(device, mode_name, temperature_c, SEALING_PA, "sealed",
-                       extra_inverse_q=t["extra_inverse_q"], air_scale=t["air_scale"])  # fmt: skip
+            b = budget(
+                device,
+                mode_name,
+                temperature_c,
+                SEALING_PA,
+                "sealed",
+                extra_inverse_q=t["extra_inverse_q"],
+                air_scale=t["air_scale"],
+            )
             return float(b.q["total"])
 
         q_assigned = q_true(assigned)
@@ -111,9 +120,17 @@ def evaluate(path: Path, mode: str, seed: int, wall_s: float) -> Outcome:
         z.append((rec["q"] - q_assigned) / sigma)
     e, zz = np.array(errors), np.array(z)
     per_device = pts[pts["status"] != "failed"].groupby("device").size().mean()
-    return Outcome(mode, seed, float(summary["run"]["lab_time_s"] or math.nan), float(per_device),
-                   float(np.sqrt(np.mean(e**2))), float(np.max(np.abs(e))), float(np.mean(np.abs(e) <= 3e-3)),
-                   float(np.mean(np.abs(zz) <= 1.0)), wall_s)  # fmt: skip
+    return Outcome(
+        mode,
+        seed,
+        float(summary["run"]["lab_time_s"] or math.nan),
+        float(per_device),
+        float(np.sqrt(np.mean(e**2))),
+        float(np.max(np.abs(e))),
+        float(np.mean(np.abs(e) <= 3e-3)),
+        float(np.mean(np.abs(zz) <= 1.0)),
+        wall_s,
+    )
 
 
 def run_one(mode: str, seed: int, temperatures: int, folder: Path) -> Outcome:
@@ -135,15 +152,20 @@ def main(argv: list[str] | None = None) -> int:
     folder = args.keep or Path(tempfile.mkdtemp(prefix="campaign_time_"))
     folder.mkdir(parents=True, exist_ok=True)
     outcomes = []
-    print(f"{'mode':<24} {'seed':>8} {'lab time':>10} {'pts/dev':>7} {'RMS err':>8} {'worst':>7} {'<0.3%':>6} "
-          f"{'cover':>6} {'wall':>6}")  # fmt: skip
+    print(
+        f"{'mode':<24} {'seed':>8} {'lab time':>10} {'pts/dev':>7} {'RMS err':>8} {'worst':>7} {'<0.3%':>6} "
+        f"{'cover':>6} {'wall':>6}"
+    )
     for seed in hidden_seeds(args.seeds):
         for mode in args.modes:
             o = run_one(mode, seed, args.temperatures, folder)
             outcomes.append(o)
-            print(f"({mode}) {MODES[mode]:<20} {seed:>8} {o.lab_time_s / 3600:8.2f} h {o.points_per_device:7.1f} "
-                  f"{100 * o.rms_error:7.3f}% {100 * o.worst_error:6.3f}% {100 * o.within_0p3:5.0f}% "
-                  f"{100 * o.coverage:5.0f}% {o.wall_s:5.0f}s", flush=True)  # fmt: skip
+            print(
+                f"({mode}) {MODES[mode]:<20} {seed:>8} {o.lab_time_s / 3600:8.2f} h {o.points_per_device:7.1f} "
+                f"{100 * o.rms_error:7.3f}% {100 * o.worst_error:6.3f}% {100 * o.within_0p3:5.0f}% "
+                f"{100 * o.coverage:5.0f}% {o.wall_s:5.0f}s",
+                flush=True,
+            )
     by_mode = {m: [o for o in outcomes if o.mode == m] for m in args.modes}
     if "b" in by_mode:
         base = np.mean([o.lab_time_s for o in by_mode["b"]])

@@ -49,9 +49,15 @@ def sweeps(trials: int, seed: int) -> None:
         for order in ("up", "updown"):
             rng = np.random.default_rng([seed, int(drift * 10), order == "up"])
             f, t, z, truth = syn.drifting_sweep(
-                q=1e5, snr=300, points=31, span_linewidths=3.0, drift_linewidths=drift, order=order, trials=trials,
+                q=1e5,
+                snr=300,
+                points=31,
+                span_linewidths=3.0,
+                drift_linewidths=drift,
+                order=order,
+                trials=trials,
                 rng=rng,
-            )  # fmt: skip
+            )
             fits = [fit_lorentzian(f, row, time_s=t) for row in z]
             flagged = np.mean(["drift_bias" in r.flags for r in fits])
             print(stats(f"  drift {drift:3.1f} Γ, {order:6s}", fits, truth.q, f"drift_bias {100 * flagged:5.1f} %"))
@@ -63,9 +69,17 @@ def lockin(trials: int, seed: int) -> None:
         for snr in (300.0, 1e4):
             rng = np.random.default_rng([seed, order, int(snr)])
             t, zs, truth = syn.ringdown(
-                q=4e4, snr=snr, samples=1500, record_taus=5.0, time_constant_taus=1 / 30, filter_order=order,
-                residual_fraction=0.01, trials=trials, rng=rng, filtered_noise=True,
-            )  # fmt: skip
+                q=4e4,
+                snr=snr,
+                samples=1500,
+                record_taus=5.0,
+                time_constant_taus=1 / 30,
+                filter_order=order,
+                residual_fraction=0.01,
+                trials=trials,
+                rng=rng,
+                filtered_noise=True,
+            )
             fits = [
                 fit_ringdown(t, z, truth.demod_hz, time_constant_s=truth.time_constant_s, filter_order=order)
                 for z in zs
@@ -81,9 +95,18 @@ def chirps(trials: int, seed: int) -> None:
     for chirp in (0.0, 0.5, 2.0):
         rng = np.random.default_rng([seed, int(chirp * 10)])
         t, zs, truth = syn.ringdown(
-            q=1e5, snr=1000, samples=1500, record_taus=3.0, time_constant_taus=1 / 30, filter_order=4,
-            residual_fraction=0.01, trials=trials, rng=rng, filtered_noise=True, chirp_linewidths=chirp,
-        )  # fmt: skip
+            q=1e5,
+            snr=1000,
+            samples=1500,
+            record_taus=3.0,
+            time_constant_taus=1 / 30,
+            filter_order=4,
+            residual_fraction=0.01,
+            trials=trials,
+            rng=rng,
+            filtered_noise=True,
+            chirp_linewidths=chirp,
+        )
         for mode, name in ((False, "no chirp term"), (None, "chirp where significant")):
             fits = [
                 fit_ringdown(t, z, truth.demod_hz, time_constant_s=truth.time_constant_s, filter_order=4, chirp=mode)
@@ -91,8 +114,14 @@ def chirps(trials: int, seed: int) -> None:
             ]
             used = np.mean([math.isfinite(r.extra["chirp_sigma_hz_per_s"]) for r in fits])
             f0_z = np.median([abs(r.f0_hz - truth.f0_hz) / r.f0_sigma_hz for r in fits])
-            print(stats(f"  chirp {chirp:3.1f} Γ, {name}", fits, truth.q, f"chirp used {100 * used:5.1f} %  "
-                        f"median |f0 err|/σ {f0_z:6.2f}"))  # fmt: skip
+            print(
+                stats(
+                    f"  chirp {chirp:3.1f} Γ, {name}",
+                    fits,
+                    truth.q,
+                    f"chirp used {100 * used:5.1f} %  median |f0 err|/σ {f0_z:6.2f}",
+                )
+            )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -199,8 +199,11 @@ def _print_trials(r: dict[str, Any], details: bool) -> None:
     expected = CASES[r["case"]][1]
     for dut, kinds in r["named"].items():
         others = _wrong(kinds, expected)
-        print(f"{r['case']:22s} seed {r['seed']} {dut}: named {', '.join(kinds) or '-'}"
-              f"{'  WRONG: ' + ', '.join(others) if others else ''}  ({r['wall_s']:.0f} s)", flush=True)  # fmt: skip
+        print(
+            f"{r['case']:22s} seed {r['seed']} {dut}: named {', '.join(kinds) or '-'}"
+            f"{'  WRONG: ' + ', '.join(others) if others else ''}  ({r['wall_s']:.0f} s)",
+            flush=True,
+        )
         if details:
             for f in r["findings"]:
                 if f["device"] == dut and f["kind"] not in ("extra_loss", "gas_scale"):
@@ -217,8 +220,13 @@ def main() -> None:
     ap.add_argument("--details", action="store_true", help="print every finding's p-value")
     ap.add_argument("--hold-s", type=float, default=600.0, help="temperature hold before the first point")
     ap.add_argument("--drift-ppm-per-min", type=float, default=0.1, help="f0 drift allowed before measuring")
-    ap.add_argument("--form", nargs="*", default=[], metavar="KEY=VALUE",
-                    help="more [simulation.model_form] lines, e.g. temperature_loss_inverse_q=5e-7")  # fmt: skip
+    ap.add_argument(
+        "--form",
+        nargs="*",
+        default=[],
+        metavar="KEY=VALUE",
+        help="more [simulation.model_form] lines, e.g. temperature_loss_inverse_q=5e-7",
+    )
     args = ap.parse_args()
 
     from labq.report.scoring import confusion_table

@@ -37,10 +37,12 @@ def passes(s: CaseStats, crlb: bool) -> bool:
 
 def row(label: str, s: CaseStats, extra: str = "") -> str:
     mark = "trusted" if s.trusted else "flagged"
-    return (f"{label}  bias {100 * s.median_bias:+7.3f}% ± {100 * s.bias_se:5.3f}  "
-            f"σ/Q {100 * s.rel_sigma:6.3f}%  cover {100 * s.coverage:5.1f}%  "
-            f"σ/CRLB {s.sigma_over_crlb:5.2f}  sd/CRLB {s.std_over_crlb:5.2f}{extra}  "
-            f"flag {100 * s.flagged:5.1f}%  err {100 * s.errors:5.1f}%  {mark} {','.join(s.flags)}")
+    return (
+        f"{label}  bias {100 * s.median_bias:+7.3f}% ± {100 * s.bias_se:5.3f}  "
+        f"σ/Q {100 * s.rel_sigma:6.3f}%  cover {100 * s.coverage:5.1f}%  "
+        f"σ/CRLB {s.sigma_over_crlb:5.2f}  sd/CRLB {s.std_over_crlb:5.2f}{extra}  "
+        f"flag {100 * s.flagged:5.1f}%  err {100 * s.errors:5.1f}%  {mark} {','.join(s.flags)}"
+    )
 
 
 def chance_misses(trials: int) -> float:
@@ -60,17 +62,21 @@ def summary(name: str, cases: list[CaseStats], crlb: bool) -> None:
         # a bias is resolved above 0.3 % only if it exceeds it by two standard errors of the median
         n_resolved = sum(abs(s.median_bias) > BIAS_MAX + 2 * s.bias_se for s in good)
         n_cov = sum(abs(s.coverage - COVERAGE) <= COVERAGE_TOL for s in good)
-        line = (f"{name} {label:>7}: {len(group)} cases; bias < 0.3 %: {n_bias} "
-                f"(resolved above 0.3 %: {n_resolved}); "
-                f"coverage 61-75 %: {n_cov}")
+        line = (
+            f"{name} {label:>7}: {len(group)} cases; bias < 0.3 %: {n_bias} "
+            f"(resolved above 0.3 %: {n_resolved}); "
+            f"coverage 61-75 %: {n_cov}"
+        )
         if crlb:
             line += f"; σ ≤ 1.5 CRLB: {sum(s.sigma_over_crlb <= CRLB_MAX for s in good)}"
         line += f"; all targets: {sum(passes(s, crlb) for s in good)}"
         if good:
             worst_bias = max(good, key=lambda s: abs(s.median_bias))
             covs = [s.coverage for s in good]
-            line += (f"; worst |bias| {100 * abs(worst_bias.median_bias):.3f} %"
-                     f"; coverage {100 * min(covs):.1f}-{100 * max(covs):.1f} %")
+            line += (
+                f"; worst |bias| {100 * abs(worst_bias.median_bias):.3f} %"
+                f"; coverage {100 * min(covs):.1f}-{100 * max(covs):.1f} %"
+            )
             if crlb:
                 line += f"; σ/CRLB max {max(s.sigma_over_crlb for s in good):.2f}"
         print(line)
@@ -85,8 +91,9 @@ def lorentzian_grid(trials: int, quick: bool) -> list[CaseStats]:
     cases = []
     print("complex Lorentzian: Q, SNR, feedthrough, points, ±span/Γ")
     for q, snr, ft, n, span in itertools.product(qs, snrs, feeds, points, spans):
-        s = sweep_case(q=q, snr=snr, points=n, span_linewidths=span, feedthrough=ft, trials=trials,
-                       seed=seed(q, snr, ft, n, span))
+        s = sweep_case(
+            q=q, snr=snr, points=n, span_linewidths=span, feedthrough=ft, trials=trials, seed=seed(q, snr, ft, n, span)
+        )
         cases.append(s)
         print(row(f"Q {q:7.0e} SNR {snr:7.0e} ft {ft:3.1f} n {n:5d} ±{span:2d}Γ", s), flush=True)
     return cases
@@ -105,17 +112,34 @@ def ringdown_grid(trials: int, quick: bool) -> list[CaseStats]:
     no_constant = NO_CONSTANT
     print("ring-down: Q, SNR, samples, record/τ, residual, lock-in τ_LI/τ (order)")
     for q, snr, n, rec, res, (tc, order) in itertools.product(qs, snrs, samples, records, residuals, filters):
-        s, closed = ringdown_case(q=q, snr=snr, samples=n, record_taus=rec, residual_fraction=res,
-                                  time_constant_taus=tc, filter_order=order, trials=trials,
-                                  seed=seed(q, snr, n, rec, res, tc))
+        s, closed = ringdown_case(
+            q=q,
+            snr=snr,
+            samples=n,
+            record_taus=rec,
+            residual_fraction=res,
+            time_constant_taus=tc,
+            filter_order=order,
+            trials=trials,
+            seed=seed(q, snr, n, rec, res, tc),
+        )
         cases.append(s)
         filt = f"{tc:.3f}({order})" if tc else "none    "
         label = f"Q {q:7.0e} SNR {snr:7.0e} n {n:5d} {rec:.0f}τ res {res:4.2f} LI {filt}"
         print(row(label, s, f"  σ/closed {closed:5.2f}"), flush=True)
         if res == 0.0:  # the drive truly off: the fit without the constant, against the same bounds
-            s0, closed0 = ringdown_case(q=q, snr=snr, samples=n, record_taus=rec, residual_fraction=res,
-                                        time_constant_taus=tc, filter_order=order, residual=False,
-                                        trials=trials, seed=seed(q, snr, n, rec, res, tc))
+            s0, closed0 = ringdown_case(
+                q=q,
+                snr=snr,
+                samples=n,
+                record_taus=rec,
+                residual_fraction=res,
+                time_constant_taus=tc,
+                filter_order=order,
+                residual=False,
+                trials=trials,
+                seed=seed(q, snr, n, rec, res, tc),
+            )
             no_constant.append(s0)
             print(row(label.replace("res 0.00", "no const"), s0, f"  σ/closed {closed0:5.2f}"), flush=True)
     return cases
@@ -136,8 +160,10 @@ def main(argv: list[str] | None = None) -> int:
     if rd:
         summary("ringdown  ", rd, crlb=True)
         summary("ringdown, no constant", NO_CONSTANT, crlb=True)
-    print(f"an exact 68 % interval misses 68 ± 7 % by chance in {100 * chance_misses(a.trials):.1f} % of "
-          f"cases at {a.trials} trials")
+    print(
+        f"an exact 68 % interval misses 68 ± 7 % by chance in {100 * chance_misses(a.trials):.1f} % of "
+        f"cases at {a.trials} trials"
+    )
     print(f"{time.perf_counter() - t0:.0f} s")
     return 0
 

@@ -92,29 +92,44 @@ def main(argv: list[str] | None = None) -> int:
         if s["sense"] < 0:
             raise SystemExit("benchmark data circles the other way")
         return {k: s[k] for k in ("a_re", "a_im", "b0_re", "b0_im", "b1_re", "b1_im")} | {
-            "f0": s["f0_hz"], "gamma": s["linewidth_hz"]}
+            "f0": s["f0_hz"],
+            "gamma": s["linewidth_hz"],
+        }
 
     def guess(z):  # what one passes lmfit by hand: the |H| peak, its half-power count, no background
         d = np.abs(z - np.median(z))
         i = int(np.argmax(d))
         width = max(np.count_nonzero(d**2 >= d[i] ** 2 / 2), 1) * (f[1] - f[0])
-        return {"a_re": float(d[i]), "a_im": 0.0, "b0_re": 0.0, "b0_im": 0.0, "b1_re": 0.0, "b1_im": 0.0,
-                "f0": float(f[i]), "gamma": float(width)}
+        return {
+            "a_re": float(d[i]),
+            "a_im": 0.0,
+            "b0_re": 0.0,
+            "b0_im": 0.0,
+            "b1_re": 0.0,
+            "b1_im": 0.0,
+            "f0": float(f[i]),
+            "gamma": float(width),
+        }
 
     starts = [lm_start(z) for z in zs]  # labq's own closed-form start, computed outside lmfit's timing
     guesses = [guess(z) for z in zs]
     lmfit_lorentzian(f, zs[0], starts[0])
     ms_lm, _res_lm = _median_ms(lambda i: lmfit_lorentzian(f, zs[i], starts[i]), range(n))
     ms_lg, res_lg = _median_ms(lambda i: lmfit_lorentzian(f, zs[i], guesses[i]), range(n))
-    dq = np.median([abs(r.q - rl.params["f0"].value / rl.params["gamma"].value) / r.q_sigma
-                    for r, rl in zip(res_labq, res_lg, strict=True)])
-    print(f"complex Lorentzian, 1601 points: labq {ms_labq:.2f} ms; lmfit from a hand guess {ms_lg:.2f} ms "
-          f"({ms_lg / ms_labq:.1f}x), from labq's start {ms_lm:.2f} ms ({ms_lm / ms_labq:.1f}x); "
-          f"median |ΔQ| {dq:.2g} σ")
+    dq = np.median(
+        [
+            abs(r.q - rl.params["f0"].value / rl.params["gamma"].value) / r.q_sigma
+            for r, rl in zip(res_labq, res_lg, strict=True)
+        ]
+    )
+    print(
+        f"complex Lorentzian, 1601 points: labq {ms_labq:.2f} ms; lmfit from a hand guess {ms_lg:.2f} ms "
+        f"({ms_lg / ms_labq:.1f}x), from labq's start {ms_lm:.2f} ms ({ms_lm / ms_labq:.1f}x); "
+        f"median |ΔQ| {dq:.2g} σ"
+    )
 
     # --- ring-down, 10,000 samples, 5τ, 5 % residual, SNR 100
-    t, es, rt = syn.ringdown(q=5e4, snr=100, samples=10_000, record_taus=5, residual_fraction=0.05, trials=n,
-                             rng=rng)
+    t, es, rt = syn.ringdown(q=5e4, snr=100, samples=10_000, record_taus=5, residual_fraction=0.05, trials=n, rng=rng)
     fit_ringdown(t, es[0], rt.demod_hz)
     ms_labq_r, res_r = _median_ms(lambda e: fit_ringdown(t, e, rt.demod_hz), es)
 
@@ -126,19 +141,31 @@ def main(argv: list[str] | None = None) -> int:
         m = np.abs(e - e[-1])
         below = np.nonzero(m < m[0] / math.e)[0]
         tau = float(t[below[0]]) if below.size else float(t[-1])
-        return {"a_re": float(e[0].real), "a_im": float(e[0].imag), "c_re": float(e[-1].real),
-                "c_im": float(e[-1].imag), "tau": max(tau, t[1]), "df": 0.0}
+        return {
+            "a_re": float(e[0].real),
+            "a_im": float(e[0].imag),
+            "c_re": float(e[-1].real),
+            "c_im": float(e[-1].imag),
+            "tau": max(tau, t[1]),
+            "df": 0.0,
+        }
 
     starts_r = [lm_start_r(e) for e in es]
     guesses_r = [guess_r(e) for e in es]
     lmfit_ringdown(t, es[0], starts_r[0])
     ms_lm_r, _res_lm_r = _median_ms(lambda i: lmfit_ringdown(t, es[i], starts_r[i]), range(n))
     ms_lg_r, res_lg_r = _median_ms(lambda i: lmfit_ringdown(t, es[i], guesses_r[i]), range(n))
-    dq = np.median([abs(r.q - math.pi * (rt.demod_hz + rl.params["df"].value) * rl.params["tau"].value) / r.q_sigma
-                    for r, rl in zip(res_r, res_lg_r, strict=True)])
-    print(f"ring-down, 10000 samples:        labq {ms_labq_r:.2f} ms; lmfit from a hand guess {ms_lg_r:.2f} ms "
-          f"({ms_lg_r / ms_labq_r:.1f}x), from labq's start {ms_lm_r:.2f} ms ({ms_lm_r / ms_labq_r:.1f}x); "
-          f"median |ΔQ| {dq:.2g} σ")
+    dq = np.median(
+        [
+            abs(r.q - math.pi * (rt.demod_hz + rl.params["df"].value) * rl.params["tau"].value) / r.q_sigma
+            for r, rl in zip(res_r, res_lg_r, strict=True)
+        ]
+    )
+    print(
+        f"ring-down, 10000 samples:        labq {ms_labq_r:.2f} ms; lmfit from a hand guess {ms_lg_r:.2f} ms "
+        f"({ms_lg_r / ms_labq_r:.1f}x), from labq's start {ms_lm_r:.2f} ms ({ms_lm_r / ms_labq_r:.1f}x); "
+        f"median |ΔQ| {dq:.2g} σ"
+    )
     ok = ms_labq <= 2.0 and ms_lg / ms_labq >= 5 and ms_lg_r / ms_labq_r >= 5
     print("goal (≤ 2 ms Lorentzian, ≥ 5x lmfit from a hand guess):", "met" if ok else "NOT met on this run")
     print(f"load average now: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores (timings rise with it)")

@@ -51,10 +51,14 @@ def main(n_points: int = 300) -> None:
         resume = _best_of(3, lambda: RunWriter.resume(path, durable=False).close())
     per_point_us = (checked - unchecked) / n_points * 1e6
     print(f"integrity_speed: {n_points} points, {size_mb:.0f} MB file")
-    print(f"  open (summary checks of every point): {checked * 1e3:.1f} ms; without the checks "
-          f"{unchecked * 1e3:.1f} ms: {per_point_us:.1f} us a point")
-    print(f"  verify every trace (labq show --verify): {verify * 1e3:.0f} ms ({size_mb / verify:.0f} MB/s, "
-          f"{verify / n_points * 1e3:.2f} ms a point)")
+    print(
+        f"  open (summary checks of every point): {checked * 1e3:.1f} ms; without the checks "
+        f"{unchecked * 1e3:.1f} ms: {per_point_us:.1f} us a point"
+    )
+    print(
+        f"  verify every trace (labq show --verify): {verify * 1e3:.0f} ms ({size_mb / verify:.0f} MB/s, "
+        f"{verify / n_points * 1e3:.2f} ms a point)"
+    )
     print(f"  reopen for writing (resume: summaries and traces verified): {resume * 1e3:.0f} ms")
 
 

@@ -109,8 +109,10 @@ def main(trials: int, quick: bool) -> None:
             fit = fit_lorentzian(F0 + GRID * GAMMA, z)
             settled = width_3db(GRID, stepped(60, averaged))
             read = "mean over 1τ" if averaged else "read at once"
-            cells.append(f"{read}: Lorentzian {100 * (Q / fit.q - 1):+.3f} %, "
-                         f"3 dB {100 * (width_3db(GRID, z) / settled - 1):+.2f} %")
+            cells.append(
+                f"{read}: Lorentzian {100 * (Q / fit.q - 1):+.3f} %, "
+                f"3 dB {100 * (width_3db(GRID, z) / settled - 1):+.2f} %"
+            )
         print(f"wait {wait}τ  " + "  |  ".join(cells))
 
     section("lock-in filter: n RC stages of time constant T")
@@ -121,12 +123,15 @@ def main(trials: int, quick: bool) -> None:
         print(f"{n} stage(s): ENBW {enbw:.5f}/T ({4 * enbw:.4f}/(4T)), 1 % settling {settle:.2f} T")
     print(f"4 stages lag a step by {erlang_tail(10, 4):.4f} after 10 T, {erlang_tail(15, 4):.2e} after 15 T")
     for tl in (0.1, 1.0):
-        t, z, truth = syn.ringdown(q=1e4, snr=1e6, samples=4000, record_taus=5.0, time_constant_taus=tl,
-                                   filter_order=1, rng=rng)
+        t, z, truth = syn.ringdown(
+            q=1e4, snr=1e6, samples=4000, record_taus=5.0, time_constant_taus=tl, filter_order=1, rng=rng
+        )
         free = fit_ringdown(t, z[0], truth.demod_hz)
         bare = fit_ringdown(t, z[0], truth.demod_hz, residual=False)
-        print(f"ring-down, 1-pole τ_LI = {tl}τ, 5τ record, fitted from t = 0: Q {100 * (bare.q / 1e4 - 1):+.2f} % "
-              f"(constant also fitted: {100 * (free.q / 1e4 - 1):+.2f} %)")
+        print(
+            f"ring-down, 1-pole τ_LI = {tl}τ, 5τ record, fitted from t = 0: Q {100 * (bare.q / 1e4 - 1):+.2f} % "
+            f"(constant also fitted: {100 * (free.q / 1e4 - 1):+.2f} %)"
+        )
 
     section("ring-down: precision bound against record length (no constant; closed form 2·sqrt(S_q/(A²τ)))")
     for record in (10, 5, 3, 2, 1, 0.5):
@@ -137,8 +142,10 @@ def main(trials: int, quick: bool) -> None:
 
     section("Lorentzian: σ_Q/Q bound (%) for 41 points, σ/A = 0.01 per quadrature")
     for half in (0.5, 1, 2, 3, 6, 10):
-        print(f"±{half:4}Γ: {100 * lorentzian_bound(half, 41, False):.3f} without background, "
-              f"{100 * lorentzian_bound(half, 41, True):.3f} with b0 + b1·(f − f0)")
+        print(
+            f"±{half:4}Γ: {100 * lorentzian_bound(half, 41, False):.3f} without background, "
+            f"{100 * lorentzian_bound(half, 41, True):.3f} with b0 + b1·(f − f0)"
+        )
     n, half = 20001, 50.0
     k = lorentzian_bound(half, n, False, 1.0) ** 2 * (n - 1) / (2 * half)
     print(f"dense: var(Γ)/Γ² = K·σ²/(n_f A² Γ) with K = {k:.3f} (8/π = {8 / math.pi:.3f})")
@@ -162,8 +169,10 @@ def main(trials: int, quick: bool) -> None:
             qs[name].append(fit(f, z).q / Q)
     for name, v in qs.items():
         print(f"{name:10}: scatter {100 * np.std(v):.2f} %, median bias {100 * (np.median(v) - 1):+.2f} %")
-    print(f"bound: {100 * lorentzian_bound(3, 41, True, 0.01 / math.sqrt(2)):.2f} % with the background, "
-          f"{100 * lorentzian_bound(3, 41, False, 0.01 / math.sqrt(2)):.2f} % without")
+    print(
+        f"bound: {100 * lorentzian_bound(3, 41, True, 0.01 / math.sqrt(2)):.2f} % with the background, "
+        f"{100 * lorentzian_bound(3, 41, False, 0.01 / math.sqrt(2)):.2f} % without"
+    )
     for half in (0.25, 0.2, 0.125):
         x = np.linspace(-2 * half, 2 * half, 21)
         print(f"phase, linear slope over ±{half}Γ: Q {100 * (np.polyfit(x, np.arctan(x), 1)[0] - 1):+.2f} %")
@@ -177,9 +186,11 @@ def main(trials: int, quick: bool) -> None:
             taus.append(least_squares(lambda p, m=m: p[0] * np.exp(-t / p[1]) - m, [1, 1]).x[1])
             power = m**2 - 2 * sigma**2
             taus_power.append(least_squares(lambda p, w=power: p[0] * np.exp(-2 * t / p[1]) - w, [1, 1]).x[1])
-        print(f"σ = {sigma:.4f} A0 per quadrature: |z| fit τ {100 * (np.mean(taus) - 1):+.2f} %, "
-              f"|z|² − 2σ² fit {100 * (np.mean(taus_power) - 1):+.2f} ± "
-              f"{100 * np.std(taus_power) / math.sqrt(trials):.2f} %")
+        print(
+            f"σ = {sigma:.4f} A0 per quadrature: |z| fit τ {100 * (np.mean(taus) - 1):+.2f} %, "
+            f"|z|² − 2σ² fit {100 * (np.mean(taus_power) - 1):+.2f} ± "
+            f"{100 * np.std(taus_power) / math.sqrt(trials):.2f} %"
+        )
 
     low_trials = 1000 if quick else 10000
     section(f"bias of the complex Lorentzian at low SNR ({low_trials} trials)")
@@ -189,9 +200,11 @@ def main(trials: int, quick: bool) -> None:
             z = 1 / (1 + 2j * GRID) + syn.circular_noise(rng, (41,), sigma)
             v.append(fit_lorentzian(f, z).q / Q)
         s = float(np.std(v))
-        print(f"σ_Q/Q {100 * s:5.2f} %: median bias {100 * (np.median(v) - 1):+.3f} ± "
-              f"{100 * 1.25 * s / math.sqrt(low_trials):.3f} %, mean {100 * (np.mean(v) - 1):+.3f} % "
-              f"((σ_Q/Q)² = {100 * s**2:.3f} %)")
+        print(
+            f"σ_Q/Q {100 * s:5.2f} %: median bias {100 * (np.median(v) - 1):+.3f} ± "
+            f"{100 * 1.25 * s / math.sqrt(low_trials):.3f} %, mean {100 * (np.mean(v) - 1):+.3f} % "
+            f"((σ_Q/Q)² = {100 * s**2:.3f} %)"
+        )
 
 
 if __name__ == "__main__":

@@ -126,9 +126,17 @@ def run(repeats: int, seed: int, ringdown_repeats: int, only: str | None) -> Non
             wall = (time.perf_counter() - wall) / len(lab_s)
             z = np.array(errors) / np.array(sigmas)
             rows.append(
-                (label, np.mean(lab_s), np.mean(errors), math.sqrt(np.mean(np.square(errors))), np.median(sigmas),
-                 math.sqrt(np.mean(z * z)), len(lab_s), wall)
-            )  # fmt: skip
+                (
+                    label,
+                    np.mean(lab_s),
+                    np.mean(errors),
+                    math.sqrt(np.mean(np.square(errors))),
+                    np.median(sigmas),
+                    math.sqrt(np.mean(z * z)),
+                    len(lab_s),
+                    wall,
+                )
+            )
         print(
             f"{'method':26s} {'lab s/point':>12s} {'mean err %':>11s} {'RMS err %':>10s} "
             f"{'median σ %':>11s} {'RMS z':>6s} {'n':>3s} {'wall s':>7s}"

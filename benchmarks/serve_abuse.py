@@ -60,8 +60,10 @@ def phase(name: str, port: int, load) -> None:
     busy.clear()
     asker.join()
     ms = [x * 1000 for x in result[0]]
-    print(f"{name:<44} load {took:6.2f} s  SR830 *IDN? median {statistics.median(ms):6.1f} ms, "
-          f"max {max(ms):7.1f} ms (n={len(ms)})  RSS {before:.0f} -> {peak:.0f} MB")  # fmt: skip
+    print(
+        f"{name:<44} load {took:6.2f} s  SR830 *IDN? median {statistics.median(ms):6.1f} ms, "
+        f"max {max(ms):7.1f} ms (n={len(ms)})  RSS {before:.0f} -> {peak:.0f} MB"
+    )
 
 
 def send(port: int, data: bytes, linger_s: float = 0.3) -> None:
@@ -87,15 +89,20 @@ def main() -> None:
     lock = ports["lockin1"]
     try:
         phase("quiet", lock, lambda: time.sleep(2.0))
-        phase("64 KiB garbage into chamber, gauge, valve, vna1", lock, lambda: [
-            send(ports[n], rng.randbytes(65536)) for n in ("chamber", "gauge", "valve", "vna1")])  # fmt: skip
+        phase(
+            "64 KiB garbage into chamber, gauge, valve, vna1",
+            lock,
+            lambda: [send(ports[n], rng.randbytes(65536)) for n in ("chamber", "gauge", "valve", "vna1")],
+        )
         phase("1 MiB garbage into the F4", lock, lambda: send(ports["chamber"], rng.randbytes(1 << 20)))
         phase("10 MB line without terminator into vna1", lock, lambda: send(ports["vna1"], b"A" * 10_000_000))
         phase("10 MB line without terminator into the gauge", lock, lambda: send(ports["gauge"], b"A" * 10_000_000))
 
         def storm() -> None:
-            socks = [socket.create_connection(("127.0.0.1", ports[("chamber", "gauge", "valve", "vna1")[i % 4]]))
-                     for i in range(200)]  # fmt: skip
+            socks = [
+                socket.create_connection(("127.0.0.1", ports[("chamber", "gauge", "valve", "vna1")[i % 4]]))
+                for i in range(200)
+            ]
             for s in socks:
                 s.sendall(b"*IDN?\n")
             time.sleep(0.5)
@@ -111,9 +118,10 @@ def main() -> None:
 
     lab = Lab.for_tests(VirtualClock(), seed=5)
     f4 = WatlowF4Emulator(lab, "chamber")
-    for name, data in (("random", rng.randbytes(1 << 20)),
-                       ("01 10 .. FF (a 16 frame at every 7th byte)",
-                       bytes.fromhex("01 10 00 00 00 01 FF") * 149796)):  # fmt: skip
+    for name, data in (
+        ("random", rng.randbytes(1 << 20)),
+        ("01 10 .. FF (a 16 frame at every 7th byte)", bytes.fromhex("01 10 00 00 00 01 FF") * 149796),
+    ):
         t = time.perf_counter()
         for start in range(0, len(data), 4096):
             f4.feed(data[start : start + 4096])

@@ -163,8 +163,19 @@ def serve_latency(scale: float, rounds: int, idle_s: float = 5.0) -> dict[str, l
     """Start `labq sim serve` at `scale`, then `rounds` times: idle, one request per instrument."""
     with tempfile.TemporaryDirectory() as tmp:
         addresses = Path(tmp) / "addresses.json"
-        cmd = [sys.executable, "-m", "labq", "sim", "serve", "--port-base", "0", "--time-scale", str(scale),
-               "--addresses-json", str(addresses)]  # fmt: skip
+        cmd = [
+            sys.executable,
+            "-m",
+            "labq",
+            "sim",
+            "serve",
+            "--port-base",
+            "0",
+            "--time-scale",
+            str(scale),
+            "--addresses-json",
+            str(addresses),
+        ]
         server = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         try:
             deadline = time.monotonic() + 60.0
@@ -210,8 +221,10 @@ def main() -> None:
     print(f"1200 s thermal soak (ramp 20 -> 40 C):     {soak:.3f} s wall")
     steady, steady_steps, ramp, ramp_steps, ramp_day, steady_cpu, ramp_cpu = ten_hours()
     ok = "within" if steady <= 0.05 else "OVER"
-    print(f"5 probes, 10 lab h steady:                 {steady * 1e3:.1f} ms wall ({steady_cpu * 1e3:.1f} ms CPU), "
-          f"{steady_steps} steps ({ok} 50 ms)")  # fmt: skip
+    print(
+        f"5 probes, 10 lab h steady:                 {steady * 1e3:.1f} ms wall ({steady_cpu * 1e3:.1f} ms CPU), "
+        f"{steady_steps} steps ({ok} 50 ms)"
+    )
     print(f"5 probes, 30 K ramp at 3 C/min (600 s):    {ramp:.2f} s wall ({ramp_cpu:.2f} s CPU), {ramp_steps} steps")
     print(f"5 probes, 10 lab h starting with that ramp: {ramp_day:.2f} s wall")
     if "--skip-serve" in sys.argv:

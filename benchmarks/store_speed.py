@@ -80,8 +80,10 @@ def main(n_points: int = 500, repeats: int = 3) -> None:
         for kind, label in WATCHERS.items():
             m = float(np.median(medians[kind]))
             note = f"; watcher: {notes[kind]}" if notes[kind] else ""
-            print(f"    {label:<34} {m:6.2f} ms ({min(medians[kind]):.2f}..{max(medians[kind]):.2f}), "
-                  f"{m / base:.2f}x{note}")
+            print(
+                f"    {label:<34} {m:6.2f} ms ({min(medians[kind]):.2f}..{max(medians[kind]):.2f}), "
+                f"{m / base:.2f}x{note}"
+            )
 
 
 def measure(points: list, durable: bool, watcher: str = "", report: bool = True) -> tuple[np.ndarray, str]:
@@ -113,10 +115,14 @@ def measure(points: list, durable: bool, watcher: str = "", report: bool = True)
     payload = FR_POINTS * (8 + 16 + 8) + RD_SAMPLES * (8 + 16)
     sync = "flush + fdatasync (durable=True, the default)" if durable else "flush only (durable=False)"
     goal = "(the disk's sync time on top of the flush)" if durable else "(goal, flush included: <= 5 ms)"
-    print(f"store_speed: {n_points} points, each {FR_POINTS}-point frequency response + {RD_SAMPLES}-sample "
-          f"ring-down ({payload / 1e3:.0f} kB of traces), 2 fits, truth; commit with 2 x {sync}")
-    print(f"  append per point: median {np.median(ms):.2f} ms, p95 {np.percentile(ms, 95):.2f} ms, "
-          f"max {ms.max():.2f} ms, mean {ms.mean():.2f} ms {goal}")
+    print(
+        f"store_speed: {n_points} points, each {FR_POINTS}-point frequency response + {RD_SAMPLES}-sample "
+        f"ring-down ({payload / 1e3:.0f} kB of traces), 2 fits, truth; commit with 2 x {sync}"
+    )
+    print(
+        f"  append per point: median {np.median(ms):.2f} ms, p95 {np.percentile(ms, 95):.2f} ms, "
+        f"max {ms.max():.2f} ms, mean {ms.mean():.2f} ms {goal}"
+    )
     print(f"  throughput {n_points / times.sum():.0f} points/s, {payload * n_points / times.sum() / 1e6:.0f} MB/s")
     print(f"  create {create_ms:.1f} ms; file {size / 1e6:.1f} MB ({size / n_points / 1e3:.0f} kB/point)")
     print(f"  open_run {open_ms:.1f} ms; trace(i) {trace_ms:.2f} ms each (checksum verified)")

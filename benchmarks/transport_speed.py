@@ -53,8 +53,11 @@ def in_process(n: int) -> None:
         t0 = bench.clock.now()
         report(f"(a) SR830 driver xy_v via @labq, n={n}", timed(lambda: lockin.xy_v, n), bench.clock.now() - t0)
         t0 = bench.clock.now()
-        report(f"(b) TPG driver read_pressure_pa via labqsim://, n={n}", timed(gauge.read_pressure_pa, n),
-               bench.clock.now() - t0)  # fmt: skip
+        report(
+            f"(b) TPG driver read_pressure_pa via labqsim://, n={n}",
+            timed(gauge.read_pressure_pa, n),
+            bench.clock.now() - t0,
+        )
 
 
 def over_tcp(n: int) -> None:
@@ -65,8 +68,7 @@ def over_tcp(n: int) -> None:
     with TcpLab({"echo": (Echo(lab, "echo"), 0)}) as server:
         port = server.ports["echo"]
         rm = pyvisa.ResourceManager("@py")
-        inst = rm.open_resource(f"TCPIP0::127.0.0.1::{port}::SOCKET", read_termination="\n",
-                                write_termination="\n")  # fmt: skip
+        inst = rm.open_resource(f"TCPIP0::127.0.0.1::{port}::SOCKET", read_termination="\n", write_termination="\n")
         report(f"(c) pyvisa-py *IDN?, n={n}", timed(lambda: inst.query("*IDN?"), n))
 
         def write_write_query() -> None:

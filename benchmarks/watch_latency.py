@@ -46,11 +46,19 @@ writer.close()
 def main(n_points: int = 10, spacing_s: float = 4.0) -> None:
     with tempfile.TemporaryDirectory(dir=ROOT / "benchmarks") as tmp:
         path = Path(tmp) / "watched.h5"
-        writer = subprocess.Popen([sys.executable, "-c", WRITER, str(path), str(n_points), str(spacing_s),
-                                   str(ROOT / "tests")], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        writer = subprocess.Popen(
+            [sys.executable, "-c", WRITER, str(path), str(n_points), str(spacing_s), str(ROOT / "tests")],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
         assert writer.stdout.readline().strip() == "ready"
-        server = subprocess.Popen([sys.executable, "-m", "labq", "watch", str(path), "--port", "0"],
-                                  stdout=subprocess.PIPE, text=True, cwd=ROOT)
+        server = subprocess.Popen(
+            [sys.executable, "-m", "labq", "watch", str(path), "--port", "0"],
+            stdout=subprocess.PIPE,
+            text=True,
+            cwd=ROOT,
+        )
         url = server.stdout.readline().split(" on ", 1)[1].split()[0]
         try:
             if chromium_binary():

@@ -37,7 +37,12 @@ class Chamber(Driver):
     """
 
     def __init__(
-        self, link: Link, *, name: str, clock: Clock | None = None, limits: Mapping[str, Any] | None = None,
+        self,
+        link: Link,
+        *,
+        name: str,
+        clock: Clock | None = None,
+        limits: Mapping[str, Any] | None = None,
         ramp_step_s: float = 10.0,
     ) -> None:
         super().__init__(link, name=name, clock=clock, limits=limits)

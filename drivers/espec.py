@@ -90,8 +90,15 @@ class Espec(Chamber):
     write_termination = read_termination = "\r\n"
 
     def __init__(
-        self, link: Link, *, name: str, clock: Clock | None = None, limits: Mapping[str, Any] | None = None,
-        safe_mode: str = "STANDBY", address: int | None = None, ramp_step_s: float = 10.0,
+        self,
+        link: Link,
+        *,
+        name: str,
+        clock: Clock | None = None,
+        limits: Mapping[str, Any] | None = None,
+        safe_mode: str = "STANDBY",
+        address: int | None = None,
+        ramp_step_s: float = 10.0,
     ) -> None:
         super().__init__(link, name=name, clock=clock, limits=limits, ramp_step_s=ramp_step_s)
         if safe_mode.upper() not in SAFE_MODES:
@@ -176,7 +183,10 @@ class Espec(Chamber):
     def settings(self) -> dict[str, Any]:
         _, sp, high, low = self.read_temperature()
         return {
-            "mode": self.read_mode(), "setpoint_c": sp, "alarm_limits_c": [low, high], "safe_mode": self.safe_mode,
+            "mode": self.read_mode(),
+            "setpoint_c": sp,
+            "alarm_limits_c": [low, high],
+            "safe_mode": self.safe_mode,
             "ramp_c_per_min": self.ramp_c_per_min,
         }
 
@@ -192,4 +202,3 @@ class Espec(Chamber):
 
 def _squeeze(text: str) -> str:
     return "".join(text.split()).upper()
-

@@ -296,8 +296,9 @@ class Driver:
         if isinstance(value, bool) or not isinstance(value, int | float) or math.isnan(value):
             raise LimitError(f"{self.name}: {value!r} is not a number ({what})")
         if not lo <= value <= hi:
-            raise LimitError(f"{self.name}: {value:g} is outside the instrument's range [{lo:g}, {hi:g}]"
-                             f" ({what.split(' ')[0]})")
+            raise LimitError(
+                f"{self.name}: {value:g} is outside the instrument's range [{lo:g}, {hi:g}] ({what.split(' ')[0]})"
+            )
         return value
 
     # -- the Instrument role -------------------------------------------------------------------------

@@ -92,17 +92,31 @@ class E5061B(Driver):
     points = control(":SENS1:SWE:POIN?", ":SENS1:SWE:POIN {:d}", parse_int, (MIN_POINTS, MAX_POINTS))
     if_bandwidth_hz = control(":SENS1:BAND?", ":SENS1:BAND {:g}", parse_float, (1.0, 30e3))
     sweep_time_s = control(":SENS1:SWE:TIME?", ":SENS1:SWE:TIME {:.6g}", parse_float, (0.0, 1e5))
-    gain_phase_power_dbm = control(":SOUR1:POW:GPP?", ":SOUR1:POW:GPP {:.2f}", parse_float,
-                                   (MIN_POWER_DBM, MAX_POWER_DBM))  # fmt: skip
+    gain_phase_power_dbm = control(
+        ":SOUR1:POW:GPP?", ":SOUR1:POW:GPP {:.2f}", parse_float, (MIN_POWER_DBM, MAX_POWER_DBM)
+    )
     port_power_dbm = control(":SOUR1:POW?", ":SOUR1:POW {:.2f}", parse_float, (MIN_POWER_DBM, MAX_POWER_DBM))
     parameter = control(":CALC1:PAR1:DEF?", ":CALC1:PAR1:DEF {}", parse_parameter)
     del freq
-    snapshot_fields = ("parameter", "start_hz", "stop_hz", "points", "if_bandwidth_hz", "sweep_time_s",
-                       "source_power_dbm")  # fmt: skip
+    snapshot_fields = (
+        "parameter",
+        "start_hz",
+        "stop_hz",
+        "points",
+        "if_bandwidth_hz",
+        "sweep_time_s",
+        "source_power_dbm",
+    )
 
     def __init__(
-        self, link: Link, *, name: str, clock: Clock | None = None, limits: Mapping[str, Any] | None = None,
-        parameter: str = "TR", impedance_ohm: float = 50.0,
+        self,
+        link: Link,
+        *,
+        name: str,
+        clock: Clock | None = None,
+        limits: Mapping[str, Any] | None = None,
+        parameter: str = "TR",
+        impedance_ohm: float = 50.0,
     ) -> None:
         super().__init__(link, name=name, clock=clock, limits=limits)
         if parameter not in PARAMETERS:
@@ -162,8 +176,10 @@ class E5061B(Driver):
         power_dbm = volts_rms_to_dbm(amplitude_v, self.impedance_ohm)
         if not MIN_POWER_DBM <= power_dbm <= MAX_POWER_DBM:
             lo, hi = (dbm_to_volts_rms(p, self.impedance_ohm) for p in (MIN_POWER_DBM, MAX_POWER_DBM))
-            raise LimitError(f"{self.name}: drive {amplitude_v:g} V ({power_dbm:.1f} dBm) is outside the "
-                             f"source's [{lo:.4g}, {hi:.4g}] V")  # fmt: skip
+            raise LimitError(
+                f"{self.name}: drive {amplitude_v:g} V ({power_dbm:.1f} dBm) is outside the "
+                f"source's [{lo:.4g}, {hi:.4g}] V"
+            )
         self._set_power_dbm(round(power_dbm, 2))
 
     def drive_off(self) -> None:
@@ -200,9 +216,12 @@ class E5061B(Driver):
         self.check_errors("sweep set-up")
         sweep_s = self.sweep_time_s  # the instrument's own, after any clamping
         settings = {
-            "method": "swept analyser", "parameter": self._parameter, "if_bandwidth_hz": self.if_bandwidth_hz,
-            "sweep_time_s": sweep_s, "source_power_dbm": self.source_power_dbm,
-        }  # fmt: skip
+            "method": "swept analyser",
+            "parameter": self._parameter,
+            "if_bandwidth_hz": self.if_bandwidth_hz,
+            "sweep_time_s": sweep_s,
+            "source_power_dbm": self.source_power_dbm,
+        }
         settings["drive_v"] = dbm_to_volts_rms(settings["source_power_dbm"], self.impedance_ohm)
         start_s = self._sweep_once(sweep_s)
         data = self._block(":CALC1:DATA:SDAT?", 2 * points)
@@ -228,8 +247,12 @@ class E5061B(Driver):
         def exchange() -> np.ndarray:
             values = np.asarray(self.link.query_float64_block(command, big_endian=False), dtype=float)
             if values.shape != (count,) or not np.all(np.isfinite(values)):
-                raise ProtocolError(self.name, command.encode(), f"{values.size} values".encode(),
-                                    f"expected {count} finite float64 values")  # fmt: skip
+                raise ProtocolError(
+                    self.name,
+                    command.encode(),
+                    f"{values.size} values".encode(),
+                    f"expected {count} finite float64 values",
+                )
             return values
 
         return self.link.transact(exchange)

@@ -71,13 +71,24 @@ class LeakValve(Driver):
     model = "LV-SIM"
     write_termination = read_termination = "\n"
 
-    target_pa = control("PRES:TARG?", "PRES:TARG {:.6E}", parse_pressure, (0.0, ATMOSPHERE_PA), limit="pressure_pa",
-                        doc="the target pressure, Pa (0..atmosphere, and inside the bench's `pressure_pa` limit)")
+    target_pa = control(
+        "PRES:TARG?",
+        "PRES:TARG {:.6E}",
+        parse_pressure,
+        (0.0, ATMOSPHERE_PA),
+        limit="pressure_pa",
+        doc="the target pressure, Pa (0..atmosphere, and inside the bench's `pressure_pa` limit)",
+    )
     valve_percent = control("VALV?", None, parse_percent, doc="valve opening, % of full conductance")
     snapshot_fields = ("target_pa", "valve_percent")
 
     def __init__(
-        self, link: Link, *, name: str, clock: Clock | None = None, limits: Mapping[str, Any] | None = None,
+        self,
+        link: Link,
+        *,
+        name: str,
+        clock: Clock | None = None,
+        limits: Mapping[str, Any] | None = None,
         safe_target_pa: float | None = None,
     ) -> None:
         super().__init__(link, name=name, clock=clock, limits=limits)
@@ -110,8 +121,11 @@ class LeakValve(Driver):
         return GaugeReading(self.query("PRES?", parse_pressure), GaugeStatus.OK)
 
     def reading(self) -> dict[str, Any]:
-        return {"pressure_pa": self.read_pressure_pa().pressure_pa, "target_pa": self.target_pa,
-                "valve_percent": self.valve_percent}
+        return {
+            "pressure_pa": self.read_pressure_pa().pressure_pa,
+            "target_pa": self.target_pa,
+            "valve_percent": self.valve_percent,
+        }
 
     def safe_state(self) -> None:
         """Hold the vacuum as it is, or go to the bench's `safe_target_pa` if it names one."""

@@ -146,8 +146,15 @@ class TPG36x(Driver):
     write_termination = read_termination = "\r\n"
 
     def __init__(
-        self, link: Link, *, name: str, clock: Clock | None = None, limits: Mapping[str, Any] | None = None,
-        channel: int | list[int] = 1, unit_pa: bool = True, interface: str = "usb",
+        self,
+        link: Link,
+        *,
+        name: str,
+        clock: Clock | None = None,
+        limits: Mapping[str, Any] | None = None,
+        channel: int | list[int] = 1,
+        unit_pa: bool = True,
+        interface: str = "usb",
     ) -> None:
         channels = list(channel) if isinstance(channel, list | tuple) else [channel]
         if not channels or any(isinstance(c, bool) or c not in range(1, 7) for c in channels):
@@ -207,9 +214,7 @@ class TPG36x(Driver):
     def query(self, mnemonic: str, parse: Callable[..., T]) -> T:  # type: ignore[override]
         """Send `mnemonic`, ENQ, and parse the data line, all within one retried exchange."""
         sent = mnemonic.encode("ascii")
-        return self.link.transact(
-            lambda: parse(self._exchange(mnemonic, enquire=True), name=self.name, sent=sent)
-        )
+        return self.link.transact(lambda: parse(self._exchange(mnemonic, enquire=True), name=self.name, sent=sent))
 
     def command(self, mnemonic: str) -> None:
         """A set command: ACK is enough (a NAK raises `GaugeCommandError`)."""
@@ -266,7 +271,9 @@ class TPG36x(Driver):
 
     def settings(self) -> dict[str, Any]:
         return {
-            "channels": self.channels, "unit": UNITS[self.unit_code][0], "gauges": list(self.gauge_types()),
+            "channels": self.channels,
+            "unit": UNITS[self.unit_code][0],
+            "gauges": list(self.gauge_types()),
             "calibration_factors": list(self.calibration_factors()),
         }
 

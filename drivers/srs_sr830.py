@@ -105,9 +105,7 @@ class SR830(Driver):
 
     reference_source = indexed("FMOD?", "FMOD {:d}", ("external", "internal"), rounding="exact")
     frequency_hz = control("FREQ?", "FREQ {:.6e}", parse_float, (1e-3, 102e3), limit="frequency_hz")
-    sine_amplitude_v = control(
-        "SLVL?", "SLVL {:.3f}", parse_float, (MIN_DRIVE_V, MAX_DRIVE_V), limit="drive_v"
-    )
+    sine_amplitude_v = control("SLVL?", "SLVL {:.3f}", parse_float, (MIN_DRIVE_V, MAX_DRIVE_V), limit="drive_v")
     phase_deg = control("PHAS?", "PHAS {:.2f}", parse_float, (-360.0, 729.99))
     harmonic = control("HARM?", "HARM {:d}", parse_int, (1, 19999))
     time_constant_s = indexed("OFLT?", "OFLT {:d}", TIME_CONSTANTS_S)
@@ -120,21 +118,36 @@ class SR830(Driver):
     event_status = control("*ESR?", None, parse_status_byte, doc="standard event status (reading clears it)")
     lockin_status = control("LIAS?", None, parse_status_byte, doc="overloads and unlock (reading clears it)")
     snapshot_fields = (
-        "reference_source", "frequency_hz", "sine_amplitude_v", "phase_deg", "harmonic",
-        "time_constant_s", "filter_slope_db", "sensitivity_v", "reserve", "input_config",
-    )  # fmt: skip
+        "reference_source",
+        "frequency_hz",
+        "sine_amplitude_v",
+        "phase_deg",
+        "harmonic",
+        "time_constant_s",
+        "filter_slope_db",
+        "sensitivity_v",
+        "reserve",
+        "input_config",
+    )
 
     def __init__(
-        self, link: Link, *, name: str, clock: Clock | None = None, limits: Mapping[str, Any] | None = None,
-        interface: str = "gpib", time_constant_s: float | None = None, filter_slope_db: int = 24,
-        sensitivity_v: float | None = None, auto_range: bool = True,
+        self,
+        link: Link,
+        *,
+        name: str,
+        clock: Clock | None = None,
+        limits: Mapping[str, Any] | None = None,
+        interface: str = "gpib",
+        time_constant_s: float | None = None,
+        filter_slope_db: int = 24,
+        sensitivity_v: float | None = None,
+        auto_range: bool = True,
     ) -> None:
         super().__init__(link, name=name, clock=clock, limits=limits)
         if interface not in ("gpib", "serial"):
             raise InputError(name, f"must be gpib or serial, not {interface!r}", field="interface")
         if filter_slope_db not in SLOPES_DB:
-            raise InputError(name, f"must be one of 6, 12, 18, 24, not {filter_slope_db!r}",
-                             field="filter_slope_db")  # fmt: skip
+            raise InputError(name, f"must be one of 6, 12, 18, 24, not {filter_slope_db!r}", field="filter_slope_db")
         self.interface, self.auto_range = interface, bool(auto_range)
         self._slope_db, self._drive_v = int(filter_slope_db), None
         self.on_connect()
@@ -168,8 +181,11 @@ class SR830(Driver):
     def check_status(self, after: str) -> None:
         """Read (and so clear) `*ESR?`; an execution error or an illegal command raises."""
         esr = self.event_status
-        problems = [text for bit, text in ((ESR_EXE, "execution error (a parameter out of range)"),
-                                           (ESR_CMD, "illegal command")) if esr & bit]  # fmt: skip
+        problems = [
+            text
+            for bit, text in ((ESR_EXE, "execution error (a parameter out of range)"), (ESR_CMD, "illegal command"))
+            if esr & bit
+        ]
         if problems:
             raise InstrumentError(self.name, f"*ESR? = {esr} after {after}: {' and '.join(problems)}")
 
@@ -248,11 +264,16 @@ class SR830(Driver):
             x_v, y_v = self.xy_v
             response[i], time_s[i] = complex(x_v, y_v), self.clock.now()
         settings = {
-            "method": "stepped lock-in", "time_constant_s": time_constant_s,
-            "filter_slope_db": self._slope_db, "wait_s": wait_s, "sensitivity_v": SENSITIVITIES_V[sens_index],
-            "sensitivity_steps_up": ranged, "overloaded_points": overloaded, "unlocked_points": unlocked,
+            "method": "stepped lock-in",
+            "time_constant_s": time_constant_s,
+            "filter_slope_db": self._slope_db,
+            "wait_s": wait_s,
+            "sensitivity_v": SENSITIVITIES_V[sens_index],
+            "sensitivity_steps_up": ranged,
+            "overloaded_points": overloaded,
+            "unlocked_points": unlocked,
             "drive_v": self.sine_amplitude_v,
-        }  # fmt: skip
+        }
         return FrequencyResponse(frequency_hz, response, time_s, settings)
 
     def ringdown(
@@ -306,21 +327,31 @@ class SR830(Driver):
             after = np.arange(n) >= points_at_cut
             sample_s = cut_s + (np.arange(n) - points_at_cut) / rate_hz
         if not after.any():
-            raise InstrumentError(self.name, f"the buffer ({n} points) was full before the drive was cut: "
-                                  f"the client is too slow for the lab clock")  # fmt: skip
+            raise InstrumentError(
+                self.name,
+                f"the buffer ({n} points) was full before the drive was cut: the client is too slow for the lab clock",
+            )
         # The buffer's length against the client's own elapsed time from STRT to PAUS (one sample either way).
         full = n >= BUFFER_POINTS
         low_s, high_s = paus_s - start_s - 1.0 / rate_hz, paused_s - strt_s + 1.0 / rate_hz
         count_error_s = 0.0 if full else max(low_s - n / rate_hz, n / rate_hz - high_s, 0.0)
         x_v, y_v = self._trace(1, n), self._trace(2, n)
         settings = {
-            "time_constant_s": tc, "filter_slope_db": self._slope_db, "sample_rate_hz": rate_hz,
-            "buffer_points": n, "points_before_cut": int(n - after.sum()), "drive_v": drive_v,
-            "residual_drive_v": MIN_DRIVE_V, "sensitivity_v": SENSITIVITIES_V[sens_index],
-            "excite_s": excite_s, "record_s": record_s, "requested_drive_hz": float(drive_hz),
-            "points_at_cut": points_at_cut, "cut_lag_s": lag_points / rate_hz,
+            "time_constant_s": tc,
+            "filter_slope_db": self._slope_db,
+            "sample_rate_hz": rate_hz,
+            "buffer_points": n,
+            "points_before_cut": int(n - after.sum()),
+            "drive_v": drive_v,
+            "residual_drive_v": MIN_DRIVE_V,
+            "sensitivity_v": SENSITIVITIES_V[sens_index],
+            "excite_s": excite_s,
+            "record_s": record_s,
+            "requested_drive_hz": float(drive_hz),
+            "points_at_cut": points_at_cut,
+            "cut_lag_s": lag_points / rate_hz,
             "buffer_count_error_s": count_error_s,
-        }  # fmt: skip
+        }
         return Ringdown(
             time_s=sample_s[after] - cut_s,
             envelope=(x_v + 1j * y_v)[after],

@@ -51,8 +51,15 @@ class WatlowF4(Chamber):
     model = "Watlow F4"
 
     def __init__(
-        self, link: Link, *, name: str, clock: Clock | None = None, limits: Mapping[str, Any] | None = None,
-        slave: int = 1, safe_temperature_c: float = 25.0, ramp_step_s: float = 10.0,
+        self,
+        link: Link,
+        *,
+        name: str,
+        clock: Clock | None = None,
+        limits: Mapping[str, Any] | None = None,
+        slave: int = 1,
+        safe_temperature_c: float = 25.0,
+        ramp_step_s: float = 10.0,
     ) -> None:
         super().__init__(link, name=name, clock=clock, limits=limits, ramp_step_s=ramp_step_s)
         self.slave, self.safe_temperature_c = int(slave), float(safe_temperature_c)
@@ -115,8 +122,11 @@ class WatlowF4(Chamber):
 
     def settings(self) -> dict[str, Any]:
         return {
-            "decimals": self.decimals, "units": "C" if self.celsius else "F", "setpoint_c": self.read_setpoint_c(),
-            "safe_temperature_c": self.safe_temperature_c, "ramp_c_per_min": self.ramp_c_per_min,
+            "decimals": self.decimals,
+            "units": "C" if self.celsius else "F",
+            "setpoint_c": self.read_setpoint_c(),
+            "safe_temperature_c": self.safe_temperature_c,
+            "ramp_c_per_min": self.ramp_c_per_min,
         }
 
     def safe_state(self) -> None:

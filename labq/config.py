@@ -1,9 +1,9 @@
 """Reading TOML input files (devices, benches, protocols) with one-line errors naming file and field.
 
-    doc = load_toml("data/devices/mcvg_2018.toml")          # InputError on a missing or broken file
-    root = Fields(doc, source="data/devices/mcvg_2018.toml")
-    f0 = root.table("modes").table("drive").number("f0_hz", positive=True)
-    # a bad value raises InputError("data/devices/mcvg_2018.toml", "must be > 0", field="modes.drive.f0_hz")
+doc = load_toml("data/devices/mcvg_2018.toml")          # InputError on a missing or broken file
+root = Fields(doc, source="data/devices/mcvg_2018.toml")
+f0 = root.table("modes").table("drive").number("f0_hz", positive=True)
+# a bad value raises InputError("data/devices/mcvg_2018.toml", "must be > 0", field="modes.drive.f0_hz")
 """
 
 from __future__ import annotations
@@ -73,8 +73,9 @@ def _within(value: Any, bound: tuple[float, float], source: str, field: str, upp
         return  # the parser names the wrong type
     lo, hi = bound
     if not math.isfinite(value) or value > hi or (not upper_only and value < lo):
-        raise InputError(source, f"must be within [{lo:g}, {hi:g}] (what is physically meaningful), not {value!r}",
-                         field=field)  # fmt: skip
+        raise InputError(
+            source, f"must be within [{lo:g}, {hi:g}] (what is physically meaningful), not {value!r}", field=field
+        )
 
 
 class Fields:

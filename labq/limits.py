@@ -23,7 +23,5 @@ class Limits:
         if not isinstance(value, int | float) or math.isnan(value):
             raise LimitError(f"{who}{self.name} {value!r} is not a number")
         if not self.minimum <= value <= self.maximum:
-            raise LimitError(
-                f"{who}{self.name} {value:g} is outside the limits [{self.minimum:g}, {self.maximum:g}]"
-            )
+            raise LimitError(f"{who}{self.name} {value:g} is outside the limits [{self.minimum:g}, {self.maximum:g}]")
         return float(value)

@@ -114,8 +114,9 @@ def holder_text(info: dict[str, object]) -> str:
     """`PID 4242 on labpc, started 2026-12-15T10:00:00Z (labq run ...)`, or what is known of it."""
     if "pid" not in info:
         return "another process (it recorded no PID)"
-    return (f"PID {info['pid']} on {info.get('host', '?')}, started {info.get('started_utc', '?')}"
-            + (f" ({info['command']})" if info.get("command") else ""))  # fmt: skip
+    return f"PID {info['pid']} on {info.get('host', '?')}, started {info.get('started_utc', '?')}" + (
+        f" ({info['command']})" if info.get("command") else ""
+    )
 
 
 def _read_holder(fd: int) -> dict[str, object]:

@@ -84,8 +84,11 @@ class ManualPressureController:
                 last_prompt = start if last_prompt is None else now
             errors = errors + 1 if reading.status is GaugeStatus.ERROR else 0
             if errors >= self.error_polls:
-                raise InstrumentAlarm(self.name, f"gauge {getattr(self.gauge, 'name', '')!s} reports a sensor "
-                                      f"error ({errors} readings in a row) while waiting for {target:g} Pa")
+                raise InstrumentAlarm(
+                    self.name,
+                    f"gauge {getattr(self.gauge, 'name', '')!s} reports a sensor "
+                    f"error ({errors} readings in a row) while waiting for {target:g} Pa",
+                )
 
         held = hold_in_band(
             poll,
@@ -98,9 +101,12 @@ class ManualPressureController:
             on_miss=on_miss,
         )
         if not held.ok:
-            raise InstrumentTimeout(self.name, f"pressure did not settle at {target:g} Pa "
-                                    f"± {self.tolerance_at(target):.3g} Pa within {self.timeout_s:g} s "
-                                    f"(last reading {_describe(held.reading)})")
+            raise InstrumentTimeout(
+                self.name,
+                f"pressure did not settle at {target:g} Pa "
+                f"± {self.tolerance_at(target):.3g} Pa within {self.timeout_s:g} s "
+                f"(last reading {_describe(held.reading)})",
+            )
 
     def _read(self) -> GaugeReading:
         self.last = self.gauge.read_pressure_pa()
@@ -108,8 +114,10 @@ class ManualPressureController:
 
     def _message(self, target: float, reading: GaugeReading, *, first: bool) -> str:
         lead = "Set the leak valve for" if first else "Still waiting: adjust the leak valve for"
-        return (f"{self.name}: {lead} {target:.4g} Pa (± {self.tolerance_at(target):.3g} Pa); the gauge reads "
-                f"{_describe(reading)}. Waiting until it holds for {self.stable_s:g} s.")
+        return (
+            f"{self.name}: {lead} {target:.4g} Pa (± {self.tolerance_at(target):.3g} Pa); the gauge reads "
+            f"{_describe(reading)}. Waiting until it holds for {self.stable_s:g} s."
+        )
 
     # --- Instrument ---------------------------------------------------------------------------------
     def identify(self) -> str:
@@ -117,11 +125,16 @@ class ManualPressureController:
 
     def snapshot(self) -> dict[str, Any]:
         return {
-            "driver": "manual_pressure", "name": self.name, "idn": self.identify(),
-            "target_pa": self.target_pa, "tolerance_fraction": self.tolerance_fraction,
-            "tolerance_pa": self.tolerance_pa, "stable_s": self.stable_s, "poll_s": self.poll_s,
+            "driver": "manual_pressure",
+            "name": self.name,
+            "idn": self.identify(),
+            "target_pa": self.target_pa,
+            "tolerance_fraction": self.tolerance_fraction,
+            "tolerance_pa": self.tolerance_pa,
+            "stable_s": self.stable_s,
+            "poll_s": self.poll_s,
             "timeout_s": self.timeout_s,
-        }  # fmt: skip
+        }
 
     def safe_state(self) -> None:
         """Nothing to do: the operator's valve stays where it is."""

@@ -276,8 +276,7 @@ def parse_protocol(text: str, source: str) -> Protocol:
             if bad:
                 raise sp.error(name, f"{bad[0]:g} is outside the protocol's limits [{limits[0]:g}, {limits[1]:g}]")
 
-    n_points = (len(temperature_c or (0,)) * len(pressure_pa or (0,)) * len(duts) * len(modes) * len(drive_v)
-                * repeats)  # fmt: skip
+    n_points = len(temperature_c or (0,)) * len(pressure_pa or (0,)) * len(duts) * len(modes) * len(drive_v) * repeats
     if n_points > B.PLAN_POINTS_MAX:
         raise root.error(None, f"the plan would have {n_points} points; at most {B.PLAN_POINTS_MAX}")
     return Protocol(
@@ -318,8 +317,9 @@ def _campaign(
     if mode == "ramp":
         if not head.has("ramp_c_per_min"):
             raise head.error("ramp_c_per_min", "mode = 'ramp' needs a ramp rate (°C/min), e.g. 0.5")
-        rate = head.number("ramp_c_per_min", minimum=B.TEMPERATURE_RATE_C_PER_MIN[0],
-                           maximum=B.TEMPERATURE_RATE_C_PER_MIN[1])  # fmt: skip
+        rate = head.number(
+            "ramp_c_per_min", minimum=B.TEMPERATURE_RATE_C_PER_MIN[0], maximum=B.TEMPERATURE_RATE_C_PER_MIN[1]
+        )
         if temperature_c is None or len(temperature_c) < 2:
             raise sp.error("temperature_c", "mode = 'ramp' needs at least two temperatures (the ramp's points)")
         steps = [b - a for a, b in itertools.pairwise(temperature_c)]

@@ -66,14 +66,25 @@ class Chromium:
         from_browser_r, from_browser_w = os.pipe()
         profile = tmp_path / "chromium-profile"
         profile.mkdir(exist_ok=True)
-        args = [binary, *FLAGS, f"--user-data-dir={profile}", f"--window-size={width},{height}",
-                "--remote-debugging-pipe", "about:blank"]  # fmt: skip
+        args = [
+            binary,
+            *FLAGS,
+            f"--user-data-dir={profile}",
+            f"--window-size={width},{height}",
+            "--remote-debugging-pipe",
+            "about:blank",
+        ]
         ends = [fcntl.fcntl(fd, fcntl.F_DUPFD, 10) for fd in (to_browser_r, from_browser_w)]  # clear of 3 and 4
         for fd in (to_browser_r, from_browser_w):
             os.close(fd)
         with open(tmp_path / "chromium.log", "wb") as log:
-            proc = subprocess.Popen([sys.executable, "-c", TRAMPOLINE, *map(str, ends), *args], pass_fds=ends,
-                                    stdin=subprocess.DEVNULL, stdout=log, stderr=log)  # fmt: skip
+            proc = subprocess.Popen(
+                [sys.executable, "-c", TRAMPOLINE, *map(str, ends), *args],
+                pass_fds=ends,
+                stdin=subprocess.DEVNULL,
+                stdout=log,
+                stderr=log,
+            )
         for fd in ends:
             os.close(fd)
         browser = cls(proc, to_browser_w, from_browser_r)

@@ -48,10 +48,28 @@ def sample_point(index: int, *, fr_points: int = FR_POINTS, rd_samples: int = RD
     t = np.arange(rd_samples) / 2000.0
     env = 1e-3 * np.exp(-np.pi * f0 / q * t) * np.exp(0.3j) + 1e-7 * rng.standard_normal(rd_samples)
     fits = (
-        SimpleNamespace(method="lorentzian", f0_hz=f0 + 0.01, f0_sigma_hz=0.002, q=q * 1.001, q_sigma=3.0,
-                        chi2_red=1.02, n=fr_points, flags=(), extra={"background": [1e-7, -2e-8]}),
-        SimpleNamespace(method="ringdown", f0_hz=f0, f0_sigma_hz=float("nan"), q=q * 0.999, q_sigma=2.5,
-                        chi2_red=0.98, n=rd_samples, flags=("filter_transient_dropped",), extra={}),
+        SimpleNamespace(
+            method="lorentzian",
+            f0_hz=f0 + 0.01,
+            f0_sigma_hz=0.002,
+            q=q * 1.001,
+            q_sigma=3.0,
+            chi2_red=1.02,
+            n=fr_points,
+            flags=(),
+            extra={"background": [1e-7, -2e-8]},
+        ),
+        SimpleNamespace(
+            method="ringdown",
+            f0_hz=f0,
+            f0_sigma_hz=float("nan"),
+            q=q * 0.999,
+            q_sigma=2.5,
+            chi2_red=0.98,
+            n=rd_samples,
+            flags=("filter_transient_dropped",),
+            extra={},
+        ),
     )
     return PointRecord(
         index=index,
@@ -71,12 +89,19 @@ def sample_point(index: int, *, fr_points: int = FR_POINTS, rd_samples: int = RD
         started_utc="2026-12-13T21:00:00.000000Z",
         method="auto",
         frequency_response=FrequencyResponse(
-            frequency_hz=f, response=resp, time_s=100.0 * index + np.arange(fr_points) * 0.01,
+            frequency_hz=f,
+            response=resp,
+            time_s=100.0 * index + np.arange(fr_points) * 0.01,
             settings={"time_constant_s": 0.003, "sweep": "stepped", "drive_v": 0.05},
         ),
         ringdown=Ringdown(
-            time_s=t, envelope=env, demod_hz=f0, time_constant_s=1e-4, filter_order=4,
-            drive_off_time_s=100.0 * index + 30.0, settings={"sample_rate_hz": 2000.0},
+            time_s=t,
+            envelope=env,
+            demod_hz=f0,
+            time_constant_s=1e-4,
+            filter_order=4,
+            drive_off_time_s=100.0 * index + 30.0,
+            settings={"sample_rate_hz": 2000.0},
         ),
         fits=fits,
         status=("ok", "flagged", "failed")[index % 3],

@@ -124,8 +124,18 @@ def start_sim_serve(
     if text is not None:
         bench.write_text(text, encoding="utf-8")
     addresses = bench.with_name(f"{bench.stem}.addresses.json")
-    cmd = [sys.executable, "-c", "from labq.cli import main; main()",
-           "sim", "serve", "--bench", str(bench), "--addresses-json", str(addresses), *options]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-c",
+        "from labq.cli import main; main()",
+        "sim",
+        "serve",
+        "--bench",
+        str(bench),
+        "--addresses-json",
+        str(addresses),
+        *options,
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
     deadline = time.monotonic() + timeout_s
     while not addresses.exists():

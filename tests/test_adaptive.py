@@ -62,8 +62,10 @@ def protocol_text(budget: float = 3600.0, x: float = 1e-12, s: float = 1e-6) -> 
         (("budget_s = 3600.0", "budget_s = 1e308"), "adaptive.budget_s"),
         (("budget_s = 3600.0", ""), "adaptive.budget_s"),
         (("air_scale = { relative = 1e-06 }", "air_scale = { relative = 2.0 }"), "adaptive.target.air_scale.relative"),
-        (("air_scale = { relative = 1e-06 }", "air_scale = { relative = 0.1, absolute = 1 }"),
-         "adaptive.target.air_scale"),
+        (
+            ("air_scale = { relative = 1e-06 }", "air_scale = { relative = 0.1, absolute = 1 }"),
+            "adaptive.target.air_scale",
+        ),
         (("extra_inverse_q = 1e-12", "extra_inverse_q = 0"), "adaptive.target.extra_inverse_q"),
         (("extra_inverse_q = 1e-12", "extra_inverse_q_per_k = 1e-9"), "adaptive.target.extra_inverse_q_per_k"),
     ],
@@ -96,8 +98,10 @@ def test_a_point_that_cannot_inform_a_parameter_is_never_chosen_for_it():
     assert g_b.joint == 0.0 and g_b.per_parameter["a"] == 0.0
     assert g_a.joint > 1.0
     # b's point is 1000x cheaper, yet with only a above target it is not chosen; nor when it is alone
-    scores = [design.Score(0, 1.0, g_b.joint, {}, g_b.joint * 3600), design.Score(1, 1000.0, g_a.joint, {},
-                                                                               g_a.joint * 3.6)]  # fmt: skip
+    scores = [
+        design.Score(0, 1.0, g_b.joint, {}, g_b.joint * 3600),
+        design.Score(1, 1000.0, g_a.joint, {}, g_a.joint * 3.6),
+    ]
     assert design.best(scores).candidate == 1
     assert design.best(scores[:1]) is None
     # once a and b are correlated, b's point does inform a (through b), and the rule sees it
@@ -122,13 +126,16 @@ def _chooser(text: str) -> AdaptiveChooser:
     return AdaptiveChooser(prepared.protocol, prepared.bench_spec, prepared.wiring)
 
 
-def _observations(chooser: AdaptiveChooser, pressures: list[float], x: float, s: float, sigma: float,
-                  duration_s: float = 100.0) -> list[Observation]:  # fmt: skip
+def _observations(
+    chooser: AdaptiveChooser, pressures: list[float], x: float, s: float, sigma: float, duration_s: float = 100.0
+) -> list[Observation]:
     p = np.array(pressures)
     inv_i, inv_a = loss_terms(chooser.wiring["open1"], "drive", np.full(len(p), 20.0), p)
     q = 1.0 / (inv_i + s * inv_a + x)
-    return [Observation(i, "open1", "drive", 20.0, float(pi), float(qi), float(qi * sigma), "ringdown", duration_s)
-            for i, (pi, qi) in enumerate(zip(p, q, strict=True))]  # fmt: skip
+    return [
+        Observation(i, "open1", "drive", 20.0, float(pi), float(qi), float(qi * sigma), "ringdown", duration_s)
+        for i, (pi, qi) in enumerate(zip(p, q, strict=True))
+    ]
 
 
 def test_it_stops_when_every_target_is_met_and_says_so():
@@ -223,8 +230,10 @@ def test_the_adaptive_package_reaches_no_bench_nor_runner():
     sys.path.insert(0, str(Path(__file__).parent))
     from test_architecture import offenders
 
-    assert offenders("labq.adaptive", ("labq.runner", "labq.bench", "labq.drivers", "labq.sim_instruments",
-                                       "labq.store")) == []  # fmt: skip
+    assert (
+        offenders("labq.adaptive", ("labq.runner", "labq.bench", "labq.drivers", "labq.sim_instruments", "labq.store"))
+        == []
+    )
 
 
 def test_the_default_prior_on_the_gas_scale_is_the_calibrations():

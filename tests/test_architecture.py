@@ -58,8 +58,18 @@ def offenders(package: str, forbidden: tuple[str, ...]) -> list[str]:
         # the report reads a run's recorded bench with the bench parser (see the test below), never opens it
         ("labq.report", ("labq.runner", "labq.drivers", "labq.sim_instruments")),
         # the watch page only reads: the run file, the runner's published status, the recorded bench text
-        ("labq.watch", ("labq.drivers", "labq.sim_instruments", "labq.bench.live", "labq.bench.simulation",
-                        "labq.runner.engine", "labq.runner.session", "labq.store.writer")),
+        (
+            "labq.watch",
+            (
+                "labq.drivers",
+                "labq.sim_instruments",
+                "labq.bench.live",
+                "labq.bench.simulation",
+                "labq.runner.engine",
+                "labq.runner.session",
+                "labq.store.writer",
+            ),
+        ),
     ],
 )
 def test_dependency_rule(package, forbidden):
@@ -130,7 +140,10 @@ def _fault_count(self):
 def test_the_simulation_reach_check_catches_the_old_engine():
     found = set(simulation_reach(OLD_ENGINE, "engine.py"))
     assert found == {
-        "engine.py:3: getattr(..., 'lab')", "engine.py:6: .hidden", "engine.py:10: .link", "engine.py:10: .faults",
+        "engine.py:3: getattr(..., 'lab')",
+        "engine.py:6: .hidden",
+        "engine.py:10: .link",
+        "engine.py:10: .faults",
     }
 
 

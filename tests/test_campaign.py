@@ -137,7 +137,7 @@ def test_the_lag_is_learned_from_f0_against_the_air():
         ('mode = "ramp"', "", "protocol.ramp_c_per_min"),  # a ramp needs its rate
         ('mode = "ramp"\nramp_c_per_min = 1e9', "", "protocol.ramp_c_per_min"),
         ('mode = "ramp"\nramp_c_per_min = 0', "", "protocol.ramp_c_per_min"),
-        ('ramp_c_per_min = 0.5', "", "protocol.ramp_c_per_min"),  # only for a ramp
+        ("ramp_c_per_min = 0.5", "", "protocol.ramp_c_per_min"),  # only for a ramp
         ('mode = "zigzag"', "", "protocol.mode"),
         ('settle = "fast"', "", "protocol.settle"),
         ('settle = "device"', "boost_gain = -1", "settle.boost_gain"),

@@ -72,8 +72,11 @@ def test_the_modbus_crc_gives_the_catalogue_check_value() -> None:
     ],
 )
 def test_templates_accept_what_they_say_and_nothing_else(template: str, good: bytes, bad: bytes) -> None:
-    formats = {**corpus.BUILTIN_FORMATS, "sr830": r"[+-]?(?:\d+\.?\d*|\.\d+)(?:e[+-]\d{3})?",
-               "nr3c": r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?,"}  # fmt: skip
+    formats = {
+        **corpus.BUILTIN_FORMATS,
+        "sr830": r"[+-]?(?:\d+\.?\d*|\.\d+)(?:e[+-]\d{3})?",
+        "nr3c": r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?,",
+    }
     compiled = corpus.Template.compile(template, formats)
     assert compiled.matches(good) and not compiled.matches(bad)
 
@@ -123,8 +126,7 @@ def test_the_loader_refuses_an_unknown_interface_or_protocol() -> None:
 
 
 # ------------------------------------------------------------------------------------------ emulator side
-KNOWN: dict[str, str] = {
-}
+KNOWN: dict[str, str] = {}
 REPLAYED = ("sr830", "e5061b", "tpg36x", "watlow_f4", "espec")  # every sequence replayed into the emulator
 NOT_MODELLED = ("SH series", "EHS")  # `applies_to` of sequences for chambers the Espec emulator does not model
 
@@ -137,13 +139,20 @@ def _emulator(instrument: str, sequence: corpus.Sequence) -> tuple[Any, Any]:
 
     if instrument in ("tpg36x", "watlow_f4", "espec"):
         return _stand_in_emulator(instrument, sequence)
-    lab = Lab.for_tests(VirtualClock(), seed=830, duts={"gyro": {"probe": "inst", "package": "sealed"}},
-                        chamber={"fluctuation_k": 0.0, "initial_c": 20.0})  # fmt: skip
+    lab = Lab.for_tests(
+        VirtualClock(),
+        seed=830,
+        duts={"gyro": {"probe": "inst", "package": "sealed"}},
+        chamber={"fluctuation_k": 0.0, "initial_c": 20.0},
+    )
     if instrument == "e5061b":
         return E5061BEmulator(lab, "inst"), lab
     framing = {"interface": "rs232", "reply_terminator": "\r"} if sequence.interface == "rs232" else {}
-    reference = {"external_reference_hz": sequence.state["external_reference_hz"]} if (
-        "external_reference_hz" in sequence.state) else {}  # a signal on REF IN  # fmt: skip
+    reference = (
+        {"external_reference_hz": sequence.state["external_reference_hz"]}
+        if ("external_reference_hz" in sequence.state)
+        else {}
+    )  # a signal on REF IN
     return SR830Emulator(lab, "inst", **framing, **reference), lab
 
 
@@ -169,8 +178,13 @@ def _stand_in_emulator(instrument: str, sequence: corpus.Sequence) -> tuple[Any,
         pytest.skip(f"the emulator does not model {sequence.applies_to}")
     if instrument == "tpg36x":
         lab: Any = _GaugeLab(state["pressure_pa"])
-        gauge = TPG36xEmulator(lab, "inst", model=state.get("model", "TPG 362"), gauges=list(state["gauges"]),
-                               stream=state.get("power") == "just switched on")  # fmt: skip
+        gauge = TPG36xEmulator(
+            lab,
+            "inst",
+            model=state.get("model", "TPG 362"),
+            gauges=list(state["gauges"]),
+            stream=state.get("power") == "just switched on",
+        )
         if state.get("sensor2") == "off":
             gauge.feed(b"SEN,0,1\r\n")
         return gauge, lab

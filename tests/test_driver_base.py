@@ -115,11 +115,18 @@ def test_parsers_accept_the_manuals_forms() -> None:
 @pytest.mark.parametrize(
     ("parser", "reply"),
     [
-        (parse_float, ""), (parse_float, "1.0e-3,"), (parse_float, "nan"), (parse_float, "inf"),
-        (parse_float, "1e999"), (parse_int, "14.0"), (parse_int, "SENS"),
+        (parse_float, ""),
+        (parse_float, "1.0e-3,"),
+        (parse_float, "nan"),
+        (parse_float, "inf"),
+        (parse_float, "1e999"),
+        (parse_int, "14.0"),
+        (parse_int, "SENS"),
         (lambda r: parse_floats(r, 2), "1.0e-3,"),  # the STYLE.md example of a cut SNAP? reply
-        (lambda r: parse_floats(r, 2), "1,2,3"), (lambda r: parse_floats(r, trailing_comma=True), "1,2"),
-        (parse_text, "\x15"), (parse_text, ""),
+        (lambda r: parse_floats(r, 2), "1,2,3"),
+        (lambda r: parse_floats(r, trailing_comma=True), "1,2"),
+        (parse_text, "\x15"),
+        (parse_text, ""),
     ],
 )
 def test_parsers_reject_garbage_with_the_typed_error(parser: Any, reply: str) -> None:
@@ -292,8 +299,11 @@ def test_every_driver_conforms_to_a_role_by_signature() -> None:
         for name, expected in _role_methods(role).items():
             got = inspect.signature(getattr(cls, name))
             want = [(p.name, p.kind) for p in expected.parameters.values()]
-            have = [(p.name, p.kind) for p in got.parameters.values() if p.default is inspect.Parameter.empty
-                    or p.name in expected.parameters]  # fmt: skip
+            have = [
+                (p.name, p.kind)
+                for p in got.parameters.values()
+                if p.default is inspect.Parameter.empty or p.name in expected.parameters
+            ]
             assert have == want, f"{key}: {cls.__name__}.{name}{got} does not match {role.__name__}{expected}"
 
 

@@ -47,7 +47,11 @@ def test_the_index_tables_match_the_manual() -> None:
     assert (TIME_CONSTANTS_S[4], TIME_CONSTANTS_S[8], TIME_CONSTANTS_S[10]) == (1e-3, 0.1, 1.0)
     assert len(TIME_CONSTANTS_S) == 20 and TIME_CONSTANTS_S[-1] == 30e3
     assert (SENSITIVITIES_V[0], SENSITIVITIES_V[14], SENSITIVITIES_V[25], SENSITIVITIES_V[26]) == (
-        2e-9, 100e-6, 0.5, 1.0)  # fmt: skip
+        2e-9,
+        100e-6,
+        0.5,
+        1.0,
+    )
     assert len(SENSITIVITIES_V) == 27
     assert srs_sr830.SAMPLE_RATES_HZ[13] == 512.0  # SRAT 13 = 512 Hz
 
@@ -59,8 +63,9 @@ def test_serial_selects_the_rs232_interface_before_anything_else() -> None:
 
 def test_options_configure_time_constant_and_sensitivity() -> None:
     # docs/python_stack.md#pymeasures-sr830: time_constant = 0.1 -> OFLT8, sensitivity = 1e-3 -> SENS17
-    _, link = lockin([], pre=preamble("OUTX 1", (b"OFLT 8\n", None), (b"SENS 17\n", None)),
-                     time_constant_s=0.1, sensitivity_v=1e-3)  # fmt: skip
+    _, link = lockin(
+        [], pre=preamble("OUTX 1", (b"OFLT 8\n", None), (b"SENS 17\n", None)), time_constant_s=0.1, sensitivity_v=1e-3
+    )
     assert link.done
 
 
@@ -83,13 +88,15 @@ def test_bad_options_are_input_errors() -> None:
 
 
 def test_settings_read_and_write_the_manuals_bytes() -> None:
-    drv, link = lockin([
-        (b"FREQ?\n", "1000.00"),  # SNAP? example's reference value [M p. 5-15]
-        (b"FREQ 4.000000e+03\n", None),  # InstrumentKit form `FREQ 1.000000e+03`
-        (b"SENS?\n", "14"),  # pymeasure test ("SENS?", "14") -> 100 µV
-        (b"OFLT?\n", "10"),  # 10 = 1 s
-        (b"SNAP? 1,2\n", "-4.17234e-007,-5.9605e-007"),  # pymeasure test pair
-    ])  # fmt: skip
+    drv, link = lockin(
+        [
+            (b"FREQ?\n", "1000.00"),  # SNAP? example's reference value [M p. 5-15]
+            (b"FREQ 4.000000e+03\n", None),  # InstrumentKit form `FREQ 1.000000e+03`
+            (b"SENS?\n", "14"),  # pymeasure test ("SENS?", "14") -> 100 µV
+            (b"OFLT?\n", "10"),  # 10 = 1 s
+            (b"SNAP? 1,2\n", "-4.17234e-007,-5.9605e-007"),  # pymeasure test pair
+        ]
+    )
     assert drv.frequency_hz == 1000.0
     drv.frequency_hz = 4e3
     assert drv.sensitivity_v == 100e-6 and drv.time_constant_s == 1.0
@@ -119,15 +126,24 @@ def test_drive_outside_the_instrument_or_bench_is_refused_before_any_write() -> 
 
 
 def test_stepped_sweep_waits_ranges_up_on_overload_and_snaps() -> None:
-    drv, link = lockin([
-        (b"OFLT 8\n", None), (b"*ESR?\n", "0"), (b"SENS?\n", "14"),
-        (b"FREQ 3.990000e+03\n", None), (b"FREQ?\n", "3990.00"),  # the held frequency is recorded
-        (b"LIAS?\n", "0"), (b"SNAP? 1,2\n", "1.0e-005,2.0e-006"),
-        (b"FREQ 4.000000e+03\n", None), (b"FREQ?\n", "4000.00"),
-        (b"LIAS?\n", "1"),  # LIAS bit 0: input/reserve overload -> raise SENS [M p. 5-21]
-        (b"SENS 15\n", None), (b"LIAS?\n", "0"), (b"SNAP? 1,2\n", "0.951359,0.0253297"),
-        (b"SLVL?\n", "0.100"),
-    ])  # fmt: skip
+    drv, link = lockin(
+        [
+            (b"OFLT 8\n", None),
+            (b"*ESR?\n", "0"),
+            (b"SENS?\n", "14"),
+            (b"FREQ 3.990000e+03\n", None),
+            (b"FREQ?\n", "3990.00"),  # the held frequency is recorded
+            (b"LIAS?\n", "0"),
+            (b"SNAP? 1,2\n", "1.0e-005,2.0e-006"),
+            (b"FREQ 4.000000e+03\n", None),
+            (b"FREQ?\n", "4000.00"),
+            (b"LIAS?\n", "1"),  # LIAS bit 0: input/reserve overload -> raise SENS [M p. 5-21]
+            (b"SENS 15\n", None),
+            (b"LIAS?\n", "0"),
+            (b"SNAP? 1,2\n", "0.951359,0.0253297"),
+            (b"SLVL?\n", "0.100"),
+        ]
+    )
     fr = drv.frequency_response(3990.0, 4000.0, 2, settle_s=0.5, integration_s=0.1)
     assert link.done
     np.testing.assert_allclose(fr.frequency_hz, [3990.0, 4000.0])
@@ -154,19 +170,30 @@ def test_persistent_garbage_raises_protocol_error_naming_the_bytes() -> None:
 def test_ringdown_buffers_x_and_y_and_cuts_the_drive_at_t0() -> None:
     x = "1.000000e-003,9.000000e-004,8.100000e-004,7.290000e-004,"  # TRCA? form: a comma after each [M p. 5-16]
     y = "-1.234567e-009,+7.654321e-009,0.000000e+000,1.000000e-009,"
-    drv, link = lockin([
-        (b"SLVL 0.100\n", None),
-        (b"FREQ 4.000000e+03\n", None), (b"FREQ?\n", "4000.00"),
-        (b"OFLT 7\n", None),  # 30 ms: the largest <= 50 ms
-        (b"DDEF 1,0,0\n", None), (b"DDEF 2,0,0\n", None),  # displays (and so the buffer) show X and Y
-        (b"SRAT 6\n", None),  # 62.5 mHz x 2^6 = 4 Hz
-        (b"SEND 0\n", None), (b"SLVL 0.100\n", None), (b"*ESR?\n", "0"),
-        (b"SENS?\n", "20"), (b"LIAS?\n", "0"),
-        (b"REST\n", None), (b"STRT\n", None), (b"SLVL 0.004\n", None),
-        (b"SPTS?\n", "0"),  # the lock-in's own count at the cut (the client's timing is checked against it)
-        (b"PAUS\n", None), (b"SPTS?\n", "4"),
-        (b"TRCA? 1,0,4\n", x), (b"TRCA? 2,0,4\n", y),
-    ])  # fmt: skip
+    drv, link = lockin(
+        [
+            (b"SLVL 0.100\n", None),
+            (b"FREQ 4.000000e+03\n", None),
+            (b"FREQ?\n", "4000.00"),
+            (b"OFLT 7\n", None),  # 30 ms: the largest <= 50 ms
+            (b"DDEF 1,0,0\n", None),
+            (b"DDEF 2,0,0\n", None),  # displays (and so the buffer) show X and Y
+            (b"SRAT 6\n", None),  # 62.5 mHz x 2^6 = 4 Hz
+            (b"SEND 0\n", None),
+            (b"SLVL 0.100\n", None),
+            (b"*ESR?\n", "0"),
+            (b"SENS?\n", "20"),
+            (b"LIAS?\n", "0"),
+            (b"REST\n", None),
+            (b"STRT\n", None),
+            (b"SLVL 0.004\n", None),
+            (b"SPTS?\n", "0"),  # the lock-in's own count at the cut (the client's timing is checked against it)
+            (b"PAUS\n", None),
+            (b"SPTS?\n", "4"),
+            (b"TRCA? 1,0,4\n", x),
+            (b"TRCA? 2,0,4\n", y),
+        ]
+    )
     drv.set_drive_v(0.1)
     rd = drv.ringdown(4e3, excite_s=5.0, record_s=1.0, time_constant_s=0.05, sample_rate_hz=4.0)
     assert link.done
@@ -188,10 +215,13 @@ def test_ringdown_settings_fit_the_record_in_the_buffer() -> None:
 
 def test_the_buffer_is_read_in_chunks_and_a_garbled_chunk_is_retried(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(srs_sr830, "TRACE_CHUNK", 2)
-    drv, link = lockin([
-        (b"TRCA? 1,0,2\n", "1.0e-003,2.0e-003"),  # no trailing comma: not the manual's form
-        (b"TRCA? 1,0,2\n", "1.0e-003,2.0e-003,"), (b"TRCA? 1,2,1\n", "3.0e-003,"),
-    ])  # fmt: skip
+    drv, link = lockin(
+        [
+            (b"TRCA? 1,0,2\n", "1.0e-003,2.0e-003"),  # no trailing comma: not the manual's form
+            (b"TRCA? 1,0,2\n", "1.0e-003,2.0e-003,"),
+            (b"TRCA? 1,2,1\n", "3.0e-003,"),
+        ]
+    )
     np.testing.assert_allclose(drv._trace(1, 3), [1e-3, 2e-3, 3e-3])
     assert link.done and len(link.faults) == 1
 
@@ -326,8 +356,7 @@ def test_faults_end_in_a_retry_a_reconnect_or_a_typed_error(faults: dict[str, An
         drv = SR830(link, name="lockin", clock=clock, sensitivity_v=1e-3)
         start = clock.now()
         try:
-            fr = drv.frequency_response(truth["f0_hz"] - 1, truth["f0_hz"] + 1, 11, settle_s=0.0,
-                                        integration_s=0.01)  # fmt: skip
+            fr = drv.frequency_response(truth["f0_hz"] - 1, truth["f0_hz"] + 1, 11, settle_s=0.0, integration_s=0.01)
             assert np.all(np.isfinite(fr.response))
         except LabqError:
             pass  # a clear typed error is an allowed end
@@ -341,13 +370,19 @@ def test_faults_end_in_a_retry_a_reconnect_or_a_typed_error(faults: dict[str, An
 
 
 def test_a_new_slope_changes_the_settling_wait() -> None:
-    drv, link = lockin([
-        (b"OFSL 0\n", None),  # 6 dB/oct: 5 tau
-        (b"OFLT 10\n", None), (b"*ESR?\n", "0"), (b"SENS?\n", "14"),
-        (b"FREQ 4.000000e+03\n", None), (b"FREQ?\n", "4000.00"),
-        (b"LIAS?\n", "0"), (b"SNAP? 1,2\n", "1.0e-005,2.0e-006"),
-        (b"SLVL?\n", "0.100"),
-    ])  # fmt: skip
+    drv, link = lockin(
+        [
+            (b"OFSL 0\n", None),  # 6 dB/oct: 5 tau
+            (b"OFLT 10\n", None),
+            (b"*ESR?\n", "0"),
+            (b"SENS?\n", "14"),
+            (b"FREQ 4.000000e+03\n", None),
+            (b"FREQ?\n", "4000.00"),
+            (b"LIAS?\n", "0"),
+            (b"SNAP? 1,2\n", "1.0e-005,2.0e-006"),
+            (b"SLVL?\n", "0.100"),
+        ]
+    )
     drv.filter_slope_db = 6
     fr = drv.frequency_response(4e3, 4e3, 1, settle_s=0.0, integration_s=1.0)
     assert link.done and fr.time_s[0] == pytest.approx(5.0) and fr.settings["filter_slope_db"] == 6
@@ -389,6 +424,7 @@ def test_both_drivers_against_labq_sim_serve(tmp_path: Any) -> None:
     """The server in its own process (started here), the drivers through pyvisa-py SOCKET sessions."""
     from labq.drivers.keysight_e5061b import E5061B
     from labq.drivers.link import VisaLink
+
     with sim_serve(tmp_path / "serve.toml", SERVE_BENCH) as served:  # SIGTERM on leaving, checks exit 0
         clock = served_clock(served)
         visa = {name: a["visa"] for name, a in served["instruments"].items()}

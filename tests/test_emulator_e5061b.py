@@ -171,7 +171,8 @@ def test_wai_holds_the_rest_of_the_message_until_the_sweep_is_done_in_lab_time(l
     endpoint = registry.register_visa("TCPIP0::na.wai::5025::SOCKET", na)
     try:
         vna = pyvisa.ResourceManager("@labq").open_resource(
-            "TCPIP0::na.wai::5025::SOCKET", read_termination="\n", write_termination="\n", timeout=10_000)
+            "TCPIP0::na.wai::5025::SOCKET", read_termination="\n", write_termination="\n", timeout=10_000
+        )
         t0 = lab.clock.now()
         vna.write(":TRIG:SING;*WAI;:CALC1:DATA:SDAT?")
         vna.write(":SENS1:SWE:POIN?")  # a later message waits behind the held one

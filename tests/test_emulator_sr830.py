@@ -170,8 +170,13 @@ def test_pymeasure_sr830_driver_reads_and_sets_and_traces_the_resonance(lab: Lab
 
 def test_freq_is_rounded_to_five_digits_or_a_tenth_of_a_millihertz(li: SR830Emulator) -> None:
     """p. 5-4: "rounded to 5 digits or 0.0001 Hz, whichever is greater"."""
-    for sent, read in ((b"1234.567", 1234.6), (b"12345.678", 12346.0), (b"4.0012345", 4.0012),
-                       (b"0.0123456", 0.0123), (b"3999.5794", 3999.6)):  # fmt: skip
+    for sent, read in (
+        (b"1234.567", 1234.6),
+        (b"12345.678", 12346.0),
+        (b"4.0012345", 4.0012),
+        (b"0.0123456", 0.0123),
+        (b"3999.5794", 3999.6),
+    ):
         assert float(li.feed(b"FREQ " + sent + b"\nFREQ?\n")) == read
     assert li.feed(b"FREQ 1000\nFREQ?\n") == b"1000.00\n"  # the manual's SNAP? example prints 1000.00
 
@@ -219,7 +224,13 @@ def test_numbers_print_with_three_digit_exponents(lab: Lab, li: SR830Emulator) -
     from labq.sim_instruments.emulators.sr830_syntax import format_value
 
     assert [format_value(x) for x in (-4.17234e-7, -5.9605e-7, -0.000500266, 0.951359, 1.234, 0.0)] == [
-        "-4.17234e-007", "-5.9605e-007", "-0.000500266", "0.951359", "1.234", "0"]  # fmt: skip
+        "-4.17234e-007",
+        "-5.9605e-007",
+        "-0.000500266",
+        "0.951359",
+        "1.234",
+        "0",
+    ]
     li.feed(b"FREQ 100;SENS 0\n")  # far below the 4 kHz resonance, on the 2 nV range
     lab.clock.sleep(2.0)
     for value in li.feed(b"SNAP? 1,2,3\n").decode().strip().split(","):

@@ -34,12 +34,14 @@ def scripted(script: list[tuple[bytes, bytes]], **kw: Any) -> tuple[Espec, Scrip
 
 # --- driver against literal lines ----------------------------------------------------------------
 def test_monitor_lines_from_the_manual() -> None:
-    chamber, port = scripted([
-        (b"TEMP?\r\n", b"26.4,0.0,140.0,-50.0\r\n"),
-        (b"MON?\r\n", b"24.1,,CONSTANT,0\r\n"),
-        (b"TYPE?\r\n", b"T,T,S2,160.0\r\n"),
-        (b"ROM?\r\n", b"P1.10\r\n"),
-    ])
+    chamber, port = scripted(
+        [
+            (b"TEMP?\r\n", b"26.4,0.0,140.0,-50.0\r\n"),
+            (b"MON?\r\n", b"24.1,,CONSTANT,0\r\n"),
+            (b"TYPE?\r\n", b"T,T,S2,160.0\r\n"),
+            (b"ROM?\r\n", b"P1.10\r\n"),
+        ]
+    )
     assert chamber.read_temperature_c() == pytest.approx(26.4)
     status = chamber.status()
     assert status.mode == "CONSTANT" and not status.alarm
@@ -52,10 +54,12 @@ def test_setpoint_is_echoed_and_checked() -> None:
     chamber.set_setpoint_c(20.0)
     assert not port.script
     # An echo of another value is a garbled exchange: retried, then accepted.
-    chamber, port = scripted([
-        (b"TEMP, S20.0\r\n", b"OK:TEMP, S2O.0\r\n"),
-        (b"TEMP, S20.0\r\n", b"OK:TEMP,S20.0\r\n"),  # no space after the comma is the same command
-    ])
+    chamber, port = scripted(
+        [
+            (b"TEMP, S20.0\r\n", b"OK:TEMP, S2O.0\r\n"),
+            (b"TEMP, S20.0\r\n", b"OK:TEMP,S20.0\r\n"),  # no space after the comma is the same command
+        ]
+    )
     chamber.set_setpoint_c(20.0)
     assert len(chamber.link.faults) == 1 and not port.script
 
@@ -85,12 +89,15 @@ def test_limits_refuse_before_any_byte_and_safe_state() -> None:
 def test_rs485_in_the_manuals_form() -> None:
     # EHS manual §1.3 and Table 3.3: the address goes in front of each command; a monitor reply is bare
     # data, a setting reply is OK: with the address and the command, an error NA: alone.
-    chamber, port = scripted([
-        (b"3,MON?\r\n", b"24.1,100,OFF,2\r\n"),
-        (b"3,ALARM?\r\n", b"2,3,10\r\n"),
-        (b"3,MODE, STANDBY\r\n", b"OK:3,MODE,STANDBY\r\n"),
-        (b"3,TEMP, S300.0\r\n", b"NA:DATA OUT OF RANGE\r\n"),
-    ], address=3)  # fmt: skip
+    chamber, port = scripted(
+        [
+            (b"3,MON?\r\n", b"24.1,100,OFF,2\r\n"),
+            (b"3,ALARM?\r\n", b"2,3,10\r\n"),
+            (b"3,MODE, STANDBY\r\n", b"OK:3,MODE,STANDBY\r\n"),
+            (b"3,TEMP, S300.0\r\n", b"NA:DATA OUT OF RANGE\r\n"),
+        ],
+        address=3,
+    )
     status = chamber.status()
     assert status.alarm and status.mode == "OFF" and status.messages == ("alarm code 3", "alarm code 10")
     chamber.set_mode("STANDBY")
@@ -100,11 +107,14 @@ def test_rs485_in_the_manuals_form() -> None:
 
 
 def test_rs485_echo_of_another_address_or_none_is_garbled() -> None:
-    chamber, port = scripted([
-        (b"3,MODE, STANDBY\r\n", b"OK:MODE, STANDBY\r\n"),  # the address missing from the echo
-        (b"3,MODE, STANDBY\r\n", b"OK:2,MODE, STANDBY\r\n"),  # another chamber's
-        (b"3,MODE, STANDBY\r\n", b"OK:3,MODE, STANDBY\r\n"),
-    ], address=3)  # fmt: skip
+    chamber, port = scripted(
+        [
+            (b"3,MODE, STANDBY\r\n", b"OK:MODE, STANDBY\r\n"),  # the address missing from the echo
+            (b"3,MODE, STANDBY\r\n", b"OK:2,MODE, STANDBY\r\n"),  # another chamber's
+            (b"3,MODE, STANDBY\r\n", b"OK:3,MODE, STANDBY\r\n"),
+        ],
+        address=3,
+    )
     chamber.set_mode("STANDBY")
     assert len(chamber.link.faults) == 2 and not port.script
 
@@ -275,8 +285,12 @@ def test_driver_against_emulator_over_rs485() -> None:
         chamber.set_mode("STANDBY")
         assert chamber.status().mode == "STANDBY" and chamber.read_mode() == "STANDBY"
         assert link.faults == []
-        other = Espec(SerialLink(url, name="chamber", clock=lab.clock, timeout_s=0.2, retry=RetryPolicy(1, 0.0, 0.0)),
-                      name="chamber", clock=lab.clock, address=4)  # fmt: skip
+        other = Espec(
+            SerialLink(url, name="chamber", clock=lab.clock, timeout_s=0.2, retry=RetryPolicy(1, 0.0, 0.0)),
+            name="chamber",
+            clock=lab.clock,
+            address=4,
+        )
         with pytest.raises(InstrumentTimeout):  # nobody at address 4
             other.read_temperature_c()
 

@@ -49,8 +49,7 @@ def lab():
 
 def visa_driver(lab, emulator, resource="GPIB0::21::INSTR"):
     endpoint = registry.register_visa(resource, emulator)
-    link = VisaLink(resource, name="meter", clock=lab.clock, visa_library="@labq", timeout_s=TIMEOUT_S,
-                    retry=RETRY)  # fmt: skip
+    link = VisaLink(resource, name="meter", clock=lab.clock, visa_library="@labq", timeout_s=TIMEOUT_S, retry=RETRY)
     return MeterDriver(link, name="meter", clock=lab.clock), endpoint
 
 
@@ -63,8 +62,11 @@ def cleanup():
 
 
 def test_fault_table_splits_transport_faults_from_the_instruments_own():
-    table = Fields({"timeout_probability": 0.1, "down_s": 2, "sensor_error": [10.0, 20.0]}, "bench.toml",
-                   "instruments.gauge.faults")  # fmt: skip
+    table = Fields(
+        {"timeout_probability": 0.1, "down_s": 2, "sensor_error": [10.0, 20.0]},
+        "bench.toml",
+        "instruments.gauge.faults",
+    )
     spec, own = parse_faults(table)
     assert spec == FaultSpec(timeout_probability=0.1, down_s=2.0)
     assert own == {"sensor_error": [10.0, 20.0]}

@@ -26,8 +26,9 @@ def test_3db_agrees_with_the_lorentzian_without_feedthrough():
 
 @pytest.mark.parametrize("feedthrough", [0.2, 0.5])
 def test_3db_feedthrough_bias_is_measured_and_flagged(feedthrough):
-    f, z, _ = syn.sweep(q=2e4, snr=1e3, points=201, span_linewidths=3, feedthrough=feedthrough,
-                        rng=np.random.default_rng(2))
+    f, z, _ = syn.sweep(
+        q=2e4, snr=1e3, points=201, span_linewidths=3, feedthrough=feedthrough, rng=np.random.default_rng(2)
+    )
     r = fit_bandwidth(f, z[0])
     assert "feedthrough_bias" in r.flags
     measured = r.q / 2e4 - 1
@@ -38,8 +39,7 @@ def test_3db_feedthrough_bias_is_measured_and_flagged(feedthrough):
 
 
 def test_3db_sigma_is_honest():
-    f, z, _ = syn.sweep(q=1e4, snr=100, points=61, span_linewidths=3, trials=200,
-                        rng=np.random.default_rng(3))
+    f, z, _ = syn.sweep(q=1e4, snr=100, points=61, span_linewidths=3, trials=200, rng=np.random.default_rng(3))
     q = np.array([fit_bandwidth(f, row).q for row in z])
     sig = np.array([fit_bandwidth(f, row).q_sigma for row in z[:40]])
     assert np.median(sig) == pytest.approx(np.std(q), rel=0.25)
@@ -52,8 +52,9 @@ def test_3db_span_too_narrow_is_an_error():
 
 
 def test_phase_cross_check_agrees_with_the_lorentzian():
-    f, z, _ = syn.sweep(q=5e4, snr=300, points=101, span_linewidths=3, feedthrough=0.4, trials=100,
-                        rng=np.random.default_rng(5))
+    f, z, _ = syn.sweep(
+        q=5e4, snr=300, points=101, span_linewidths=3, feedthrough=0.4, trials=100, rng=np.random.default_rng(5)
+    )
     rs = [fit_phase(f, row) for row in z]
     q = np.array([r.q for r in rs])
     assert abs(np.median(q) / 5e4 - 1) < 0.003  # background removed first: unbiased

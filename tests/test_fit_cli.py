@@ -21,15 +21,13 @@ def _write(path, header, a, z):
 
 @pytest.fixture
 def sweep_csv(tmp_path):
-    f, z, _ = syn.sweep(q=2e4, snr=500, points=81, span_linewidths=3, feedthrough=0.2,
-                        rng=np.random.default_rng(1))
+    f, z, _ = syn.sweep(q=2e4, snr=500, points=81, span_linewidths=3, feedthrough=0.2, rng=np.random.default_rng(1))
     return _write(tmp_path / "sweep.csv", "frequency_hz,x,y", f, z[0])
 
 
 @pytest.fixture
 def ringdown_csv(tmp_path):
-    t, z, truth = syn.ringdown(q=2e4, snr=500, samples=400, residual_fraction=0.02,
-                               rng=np.random.default_rng(2))
+    t, z, truth = syn.ringdown(q=2e4, snr=500, samples=400, residual_fraction=0.02, rng=np.random.default_rng(2))
     return _write(tmp_path / "ringdown.csv", "time_s,x,y", t, z[0]), truth
 
 
@@ -113,8 +111,11 @@ def test_missing_file_and_run_file(run_cli, tmp_path):
 
 
 def test_bad_options_are_one_line(run_cli, sweep_csv):
-    for args, message in [(("--demod-hz", "-3"), "--demod-hz"), (("--filter-order", "7"), "--filter-order"),
-                          (("--settle-s", "0"), "--settle-s")]:
+    for args, message in [
+        (("--demod-hz", "-3"), "--demod-hz"),
+        (("--filter-order", "7"), "--filter-order"),
+        (("--settle-s", "0"), "--settle-s"),
+    ]:
         code, _, err = run_cli("fit", sweep_csv, *args)
         assert code == 2 and err.count("\n") == 1 and message in err
 
@@ -142,8 +143,9 @@ def test_fit_auto_picks_by_kind():
     f, z, _ = syn.sweep(q=1e4, snr=300, points=81, span_linewidths=3, rng=np.random.default_rng(3))
     t, e, truth = syn.ringdown(q=1e4, snr=300, samples=300, rng=np.random.default_rng(4))
     sweep = FrequencyResponse(frequency_hz=f, response=z[0], time_s=np.arange(f.size) * 5.0)
-    decay = Ringdown(time_s=t, envelope=e[0], demod_hz=truth.demod_hz, time_constant_s=None, filter_order=None,
-                     drive_off_time_s=0.0)
+    decay = Ringdown(
+        time_s=t, envelope=e[0], demod_hz=truth.demod_hz, time_constant_s=None, filter_order=None, drive_off_time_s=0.0
+    )
     assert fit_auto(sweep).method == "lorentzian"
     assert fit_auto(decay).method == "ringdown"
     assert fit_auto(f, z[0]).q == pytest.approx(fit_auto(sweep).q)

@@ -151,6 +151,4 @@ def test_the_tracker_knows_how_q_follows_f0():
     # the paper's gyroscope: f0 falls and Q (thermoelastic/gas) falls with temperature: same sign, steep
     assert 10.0 < estimate.q_per_f0 < 1000.0
     tracker.update("g", "drive", 4001.0, 2.1e4, 20.0, 1e5)
-    assert tracker.predict("g", "drive", 21.0, 1e5).q_per_f0 == pytest.approx(
-        tracker.q_per_f0("g", "drive", 21.0, 1e5)
-    )
+    assert tracker.predict("g", "drive", 21.0, 1e5).q_per_f0 == pytest.approx(tracker.q_per_f0("g", "drive", 21.0, 1e5))

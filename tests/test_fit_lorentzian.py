@@ -38,8 +38,9 @@ def test_low_snr_case_is_flagged_not_silent():
 
 
 def test_recovers_truth_and_background():
-    f, z, truth = syn.sweep(q=5e4, snr=1e3, points=201, span_linewidths=4, feedthrough=0.3,
-                            rng=np.random.default_rng(1))
+    f, z, truth = syn.sweep(
+        q=5e4, snr=1e3, points=201, span_linewidths=4, feedthrough=0.3, rng=np.random.default_rng(1)
+    )
     r = fit_lorentzian(f, z[0])
     assert r.method == "lorentzian" and r.n == 201 and r.flags == ()
     assert abs(r.q - 5e4) < 4 * r.q_sigma
@@ -63,8 +64,9 @@ def test_unsorted_frequencies_are_accepted():
 def test_flags_few_points_and_peak_at_edge():
     f, z, _ = syn.sweep(q=1e4, snr=1e3, points=11, span_linewidths=20, rng=np.random.default_rng(4))
     assert "few_points_in_linewidth" in fit_lorentzian(f, z[0]).flags
-    f, z, _ = syn.sweep(q=1e4, snr=1e3, points=101, span_linewidths=3, offset_linewidths=3.2,
-                        rng=np.random.default_rng(5))
+    f, z, _ = syn.sweep(
+        q=1e4, snr=1e3, points=101, span_linewidths=3, offset_linewidths=3.2, rng=np.random.default_rng(5)
+    )
     assert "peak_at_edge" in fit_lorentzian(f, z[0]).flags
 
 

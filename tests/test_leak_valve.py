@@ -28,13 +28,15 @@ def scripted(script: list[tuple[bytes, bytes]], **kw: Any) -> tuple[LeakValve, S
 
 
 def test_driver_lines() -> None:
-    valve, port = scripted([
-        (b"PRES:TARG 1.000000E+01\n", b""),
-        (b"SYST:ERR?\n", b'0,"No error"\n'),
-        (b"PRES:TARG?\n", b"1.000000E+01\n"),
-        (b"PRES?\n", b"9.876543E+00\n"),
-        (b"VALV?\n", b"12.50\n"),
-    ])
+    valve, port = scripted(
+        [
+            (b"PRES:TARG 1.000000E+01\n", b""),
+            (b"SYST:ERR?\n", b'0,"No error"\n'),
+            (b"PRES:TARG?\n", b"1.000000E+01\n"),
+            (b"PRES?\n", b"9.876543E+00\n"),
+            (b"VALV?\n", b"12.50\n"),
+        ]
+    )
     valve.set_target_pa(10.0)
     assert valve.target_pa == 10.0
     assert valve.read_pressure_pa().pressure_pa == pytest.approx(9.876543)
@@ -44,12 +46,14 @@ def test_driver_lines() -> None:
 
 
 def test_queued_errors_are_raised_and_drained() -> None:
-    valve, port = scripted([
-        (b"PRES:TARG 5.000000E+04\n", b""),
-        (b"SYST:ERR?\n", b'-222,"Data out of range"\n'),
-        (b"SYST:ERR?\n", b'-113,"Undefined header"\n'),
-        (b"SYST:ERR?\n", b'0,"No error"\n'),
-    ])
+    valve, port = scripted(
+        [
+            (b"PRES:TARG 5.000000E+04\n", b""),
+            (b"SYST:ERR?\n", b'-222,"Data out of range"\n'),
+            (b"SYST:ERR?\n", b'-113,"Undefined header"\n'),
+            (b"SYST:ERR?\n", b'0,"No error"\n'),
+        ]
+    )
     with pytest.raises(ValveError, match="-222") as caught:
         valve.set_target_pa(5e4)
     assert caught.value.code == -222 and not port.script

@@ -42,8 +42,9 @@ def test_prompts_then_waits_until_within_tolerance_and_stable() -> None:
         prompts.append(message)
         gauge.set(10.0)
 
-    controller = ManualPressureController(gauge, clock, prompt=operator, tolerance_fraction=0.05,
-                                          stable_s=60.0, poll_s=5.0)
+    controller = ManualPressureController(
+        gauge, clock, prompt=operator, tolerance_fraction=0.05, stable_s=60.0, poll_s=5.0
+    )
     assert isinstance(controller, PressureController)
     controller.set_target_pa(10.0)
     # Within 5 % once 990 e^{-t/20} <= 0.5: t = 20 ln(1980) = 152 s, then 60 s held (5 s polls).
@@ -62,8 +63,9 @@ def test_already_there_needs_only_the_stable_time() -> None:
 def test_reprompts_and_times_out_within_the_bound() -> None:
     clock = VirtualClock()
     prompts: list[str] = []
-    controller = ManualPressureController(FirstOrderGauge(clock, 1000.0), clock, prompt=prompts.append,
-                                          timeout_s=900.0, reprompt_s=300.0, poll_s=7.0)
+    controller = ManualPressureController(
+        FirstOrderGauge(clock, 1000.0), clock, prompt=prompts.append, timeout_s=900.0, reprompt_s=300.0, poll_s=7.0
+    )
     with pytest.raises(InstrumentTimeout, match=r"did not settle at 10 Pa .*last reading 1000 Pa"):
         controller.set_target_pa(10.0)
     assert clock.now() == pytest.approx(900.0)  # bounded: never past the timeout

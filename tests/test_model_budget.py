@@ -81,7 +81,7 @@ def test_analytical_options_on_the_paper_device(mcvg, tmp_path):
     text = mcvg.source_text.replace(
         'model = "table"\ntemperature_c = [-40.0, 20.0, 60.0]\nq = [433900.0, 241000.0, 178000.0]',
         'model = "zener"\nflexures = [{ width_m = 12e-6, energy_fraction = 0.6 },'
-        ' { width_m = 8e-6, energy_fraction = 0.4 }]',
+        " { width_m = 8e-6, energy_fraction = 0.4 }]",
         1,
     )
     text = text.split("\n[tolerances]")[0]  # they name the table inputs replaced here

@@ -45,8 +45,20 @@ def test_budget_sealed_at_minus_40(run_cli):
 def test_curve_over_temperature_writes_csv_and_plot(run_cli, tmp_path):
     csv_path, png = tmp_path / "t.csv", tmp_path / "t.png"
     code, out, err = run_cli(
-        "model", "curve", "--device", DEVICE, "--temperature", "-40:60:5", "--pressure", 10,
-        "--package", "sealed", "--csv", csv_path, "--plot", png,
+        "model",
+        "curve",
+        "--device",
+        DEVICE,
+        "--temperature",
+        "-40:60:5",
+        "--pressure",
+        10,
+        "--package",
+        "sealed",
+        "--csv",
+        csv_path,
+        "--plot",
+        png,
     )
     assert code == 0, err
     rows = list(csv.DictReader(csv_path.open()))
@@ -79,8 +91,18 @@ def test_curve_over_a_pressure_list(run_cli):
 def test_curve_with_a_band_writes_its_edges_and_plot(run_cli, tmp_path):
     csv_path, png = tmp_path / "b.csv", tmp_path / "b.png"
     code, out, err = run_cli(
-        "model", "curve", "--device", DEVICE, "--pressure", "0.01:3000:log20", "--band", 95,
-        "--csv", csv_path, "--plot", png,
+        "model",
+        "curve",
+        "--device",
+        DEVICE,
+        "--pressure",
+        "0.01:3000:log20",
+        "--band",
+        95,
+        "--csv",
+        csv_path,
+        "--plot",
+        png,
     )
     assert code == 0, err
     rows = list(csv.DictReader(csv_path.open()))

@@ -61,8 +61,12 @@ def _write(tmp_path: Path, text: str) -> str:
         ("gap_m = 2e-6  ", "gap_m = -2e-6  ", "modes.drive.gas_surfaces[1].gap_m", "> 0"),
         ("q = [433900.0, 241000.0, 178000.0]", "q = [433900.0, 241000.0]", "modes.drive.thermoelastic.q", "one value"),
         ("q = [433900.0, 241000.0, 178000.0]", "q = [433900.0, 0.0, 1.0]", "modes.drive.thermoelastic.q[1]", "> 0"),
-        ("temperature_c = [-40.0, 20.0, 60.0]", "temperature_c = [-40.0, 60.0, 20.0]",
-         "modes.drive.thermoelastic.temperature_c[2]", "increasing"),
+        (
+            "temperature_c = [-40.0, 20.0, 60.0]",
+            "temperature_c = [-40.0, 60.0, 20.0]",
+            "modes.drive.thermoelastic.temperature_c[2]",
+            "increasing",
+        ),
         ('model = "table"', 'model = "fem"', "modes.drive.thermoelastic.model", "one of"),
         ('mean_free_path = "hard_sphere"', 'mean_free_path = "soft"', "gas.mean_free_path", "one of"),
         ("sealing_temperature_c = 20.0", "sealing_temperature_c = -300.0", "device.sealing_temperature_c", ">="),
@@ -102,13 +106,25 @@ def test_gas_surfaces_by_motion():
 @pytest.mark.parametrize(
     ("old", "new", "field", "problem"),
     [
-        ('motion = "squeeze"                  # parallel', 'motion = "flap" #', "modes.sense.gas_surfaces[1].motion",
-         "one of"),
+        (
+            'motion = "squeeze"                  # parallel',
+            'motion = "flap" #',
+            "modes.sense.gas_surfaces[1].motion",
+            "one of",
+        ),
         ("width_m = 10e-6\n", "\n", "modes.sense.gas_surfaces[1].width_m", "missing"),
-        ('motion = "open"                     # no wall above', 'motion = "open"\ngap_m = 1e-6 #',
-         "modes.drive.gas_surfaces[2].gap_m", "unknown field"),
-        ('name = "drive comb gaps"', 'name = "proof mass + 2 drive frames, bottom faces"',
-         "modes.drive.gas_surfaces[1].name", "repeats"),
+        (
+            'motion = "open"                     # no wall above',
+            'motion = "open"\ngap_m = 1e-6 #',
+            "modes.drive.gas_surfaces[2].gap_m",
+            "unknown field",
+        ),
+        (
+            'name = "drive comb gaps"',
+            'name = "proof mass + 2 drive frames, bottom faces"',
+            "modes.drive.gas_surfaces[1].name",
+            "repeats",
+        ),
         ('mean_free_path = "hard_sphere" ', "# ", "gas.mean_free_path", "missing"),
     ],
 )

@@ -21,16 +21,25 @@ import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 # repository folder -> where its files are in the wheel (setup.py)
-LAYOUT = {"labq": "labq", "drivers": "labq/drivers", "sim_instruments": "labq/sim_instruments",
-          "data": "labq/data", "protocols": "labq/protocols"}  # fmt: skip
+LAYOUT = {
+    "labq": "labq",
+    "drivers": "labq/drivers",
+    "sim_instruments": "labq/sim_instruments",
+    "data": "labq/data",
+    "protocols": "labq/protocols",
+}
 SHIPPED = ("*.py", "*.toml", "*.csv")
 
 
 @pytest.fixture(scope="module")
 def dist(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("dist")
-    subprocess.run([sys.executable, "-m", "build", "--no-isolation", "--outdir", str(out), str(REPO)],
-                   check=True, capture_output=True, text=True)  # fmt: skip
+    subprocess.run(
+        [sys.executable, "-m", "build", "--no-isolation", "--outdir", str(out), str(REPO)],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
     return out
 
 
@@ -44,8 +53,12 @@ def wheel(dist) -> Path:
 def installed(wheel, tmp_path_factory) -> Path:
     """The wheel installed (without its dependencies) into a folder of its own."""
     target = tmp_path_factory.mktemp("site")
-    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-index", "--target",
-                    str(target), str(wheel)], check=True, capture_output=True, text=True)  # fmt: skip
+    subprocess.run(
+        [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-index", "--target", str(target), str(wheel)],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
     return target
 
 
@@ -63,9 +76,13 @@ def test_build_makes_an_sdist_and_a_wheel(dist):
 
 def test_the_wheel_holds_every_shipped_file_and_no_test_or_benchmark(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
-    expected = {f"{LAYOUT[folder]}/{p.relative_to(REPO / folder).as_posix()}"
-                for folder in LAYOUT for pattern in SHIPPED for p in (REPO / folder).rglob(pattern)
-                if "__pycache__" not in p.parts}  # fmt: skip
+    expected = {
+        f"{LAYOUT[folder]}/{p.relative_to(REPO / folder).as_posix()}"
+        for folder in LAYOUT
+        for pattern in SHIPPED
+        for p in (REPO / folder).rglob(pattern)
+        if "__pycache__" not in p.parts
+    }
     assert {"labq/data/benches/sim.toml", "labq/protocols/quick_demo.toml", "labq/drivers/srs_sr830.py"} <= expected
     assert expected - names == set()
     info = {n for n in names if n.split("/")[0].endswith(".dist-info")}

@@ -40,8 +40,7 @@ def test_pymeasure_e5062a_sweeps_the_resonance_over_labq_sim_serve(tmp_path: Any
         raw.write(":TRIG:SOUR BUS")
         assert raw.query("TRIG:SOUR?") == "BUS"
         raw.close()
-        vna = AgilentE5062A(address, visa_library="@py",
-                            read_termination="\n", write_termination="\n", timeout=20_000)  # fmt: skip
+        vna = AgilentE5062A(address, visa_library="@py", read_termination="\n", write_termination="\n", timeout=20_000)
         try:
             ch = vna.channels[1]
             assert ch.attenuation == 0  # asked at start-up: the E5061B's ATT does nothing, reads 0

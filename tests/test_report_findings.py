@@ -148,7 +148,7 @@ def test_a_run_with_two_drive_levels_is_tested_for_amplitude_dependence(device, 
     text = device.source_text
     bench = '[instruments.l]\ndriver = "sr830"\nresource = "GPIB0::8::INSTR"\n'
     bench += (
-        "[duts.synthetic]\ndevice = \"data/devices/mcvg_2018.toml\"\nprobe = \"l\"\npackage = \"sealed\"\n"
+        '[duts.synthetic]\ndevice = "data/devices/mcvg_2018.toml"\nprobe = "l"\npackage = "sealed"\n'
         "sealing_pressure_pa = 10.0\n"
     )
     meta = RunMetadata(protocol_name="t", bench_text=bench, device_texts={"synthetic": text}, simulation=True)
@@ -156,13 +156,23 @@ def test_a_run_with_two_drive_levels_is_tested_for_amplitude_dependence(device, 
     with RunWriter.create(path, meta) as w:
         for i in range(len(table)):
             fit = FitResult(
-                method="ringdown", f0_hz=float(table.f0_hz[i]), f0_sigma_hz=2e-3, q=float(table.q[i]),
-                q_sigma=float(table.q_sigma[i]), chi2_red=1.0, n=200,
+                method="ringdown",
+                f0_hz=float(table.f0_hz[i]),
+                f0_sigma_hz=2e-3,
+                q=float(table.q[i]),
+                q_sigma=float(table.q_sigma[i]),
+                chi2_red=1.0,
+                n=200,
             )
             w.append(
                 PointRecord(
-                    index=i, device="synthetic", mode="drive", temperature_c_set=float(table.temperature_c_set[i]),
-                    temperature_c=float(table.temperature_c[i]), package="sealed", drive_v=float(table.drive_v[i]),
+                    index=i,
+                    device="synthetic",
+                    mode="drive",
+                    temperature_c_set=float(table.temperature_c_set[i]),
+                    temperature_c=float(table.temperature_c[i]),
+                    package="sealed",
+                    drive_v=float(table.drive_v[i]),
                     fits=(fit,),
                 )
             )

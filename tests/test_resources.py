@@ -22,8 +22,12 @@ def elsewhere(tmp_path, monkeypatch):
 
 
 def test_the_built_in_names_are_the_repositorys_files():
-    folders = {"device": "data/devices", "bench": "data/benches", "protocol": "protocols",
-               "reference": "data/reference"}  # fmt: skip
+    folders = {
+        "device": "data/devices",
+        "bench": "data/benches",
+        "protocol": "protocols",
+        "reference": "data/reference",
+    }
     for kind, folder in folders.items():
         on_disk = sorted(p.stem for p in (REPO / folder).iterdir() if p.suffix in (".toml", ".csv"))
         assert builtin_names(kind) == on_disk and on_disk, kind
@@ -35,8 +39,10 @@ def test_a_built_in_bench_is_found_by_any_of_its_names_from_anywhere(elsewhere, 
     assert load_bench(name).instruments["chamber"].driver == "watlow_f4"
 
 
-@pytest.mark.parametrize(("name", "kind"), [("data/devices/mcvg_2018.toml", "bench"), ("../sim", "bench"),
-                                            ("sim", None), ("protocols/sim.toml", "bench")])  # fmt: skip
+@pytest.mark.parametrize(
+    ("name", "kind"),
+    [("data/devices/mcvg_2018.toml", "bench"), ("../sim", "bench"), ("sim", None), ("protocols/sim.toml", "bench")],
+)
 def test_a_name_is_built_in_only_in_its_own_kind_and_folder(elsewhere, name, kind):
     assert locate(name, kind) == Path(name)  # not found: reading it says so
     assert kind is None or builtin(kind, name) is None

@@ -34,8 +34,12 @@ def with_port(text: str, port_of) -> str:
         elif line.startswith("[") and not line.startswith(f"[instruments.{name}."):
             name = None
         if name is not None:
-            line = ADDRESS.sub(lambda m, n=name: (f"{m.group(1)}{port_of(n)}" if m.group(1)
-                                                  else f"{m.group(2)}{port_of(n)}{m.group(3)}"), line)  # fmt: skip
+            line = ADDRESS.sub(
+                lambda m, n=name: (
+                    f"{m.group(1)}{port_of(n)}" if m.group(1) else f"{m.group(2)}{port_of(n)}{m.group(3)}"
+                ),
+                line,
+            )
         out.append(line)
     return "".join(out)
 
@@ -56,9 +60,13 @@ def server(tmp_path_factory):
 def test_addresses_json_names_every_instrument_with_its_own_model_and_loopback_port(server):
     instruments = server["addresses"]["instruments"]
     assert {n: a["model"] for n, a in instruments.items()} == {
-        "chamber": "Watlow F4", "gauge": "TPG 362", "valve": "LV-SIM", "lockin1": "SR830", "vna1": "E5061B",
+        "chamber": "Watlow F4",
+        "gauge": "TPG 362",
+        "valve": "LV-SIM",
+        "lockin1": "SR830",
+        "vna1": "E5061B",
         "espec": "Espec SU-262",
-    }  # fmt: skip
+    }
     ports = [a["port"] for a in instruments.values()]
     assert len(set(ports)) == len(ports) and all(p > 0 for p in ports)
     for a in instruments.values():
@@ -121,8 +129,12 @@ def test_sr830_raw_scpi_socket_with_pyvisa_py(server):
     import pyvisa
 
     rm = pyvisa.ResourceManager("@py")
-    inst = rm.open_resource(server["addresses"]["instruments"]["lockin1"]["visa"],
-                            read_termination="\n", write_termination="\n", timeout=5000)  # fmt: skip
+    inst = rm.open_resource(
+        server["addresses"]["instruments"]["lockin1"]["visa"],
+        read_termination="\n",
+        write_termination="\n",
+        timeout=5000,
+    )
     try:
         assert inst.query("*IDN?").startswith("Stanford_Research_Systems,SR830,")
         inst.write("FREQ 4000")
@@ -137,21 +149,24 @@ def test_bench_check_against_the_server_reports_every_instrument_ok(server, run_
     assert code == 0, result
     assert set(result) == set(server["addresses"]["instruments"])
     assert all(r["ok"] for r in result.values())
-    assert result["espec"]["reading"]["temperature_c"] == pytest.approx(result["chamber"]["reading"]["temperature_c"],
-                                                                       abs=0.5)  # one chamber, two controllers
+    assert result["espec"]["reading"]["temperature_c"] == pytest.approx(
+        result["chamber"]["reading"]["temperature_c"], abs=0.5
+    )  # one chamber, two controllers
 
 
 def test_e5061b_real64_block_with_embedded_terminators_over_pyvisa_py(server):
     import pyvisa
 
     rm = pyvisa.ResourceManager("@py")
-    inst = rm.open_resource(server["addresses"]["instruments"]["vna1"]["visa"],
-                            read_termination="\n", write_termination="\n", timeout=5000)  # fmt: skip
+    inst = rm.open_resource(
+        server["addresses"]["instruments"]["vna1"]["visa"], read_termination="\n", write_termination="\n", timeout=5000
+    )
     try:
         inst.write(":FORM:DATA REAL;:FORM:BORD SWAP")
         inst.write(":SENS1:FREQ:STAR 3990;:SENS1:FREQ:STOP 4010;:SENS1:SWE:POIN 201")
-        freqs = inst.query_binary_values(":SENS1:FREQ:DATA?", datatype="d", is_big_endian=False,
-                                         expect_termination=True)  # fmt: skip
+        freqs = inst.query_binary_values(
+            ":SENS1:FREQ:DATA?", datatype="d", is_big_endian=False, expect_termination=True
+        )
         assert len(freqs) == 201
         assert freqs[0] == pytest.approx(3990.0) and freqs[-1] == pytest.approx(4010.0)
         assert inst.query(":SYST:ERR?").startswith("+0")
@@ -179,4 +194,3 @@ def test_serve_refuses_a_bench_without_a_simulation(run_cli):
 def test_serve_refuses_a_bad_time_scale(run_cli):
     code, _out, err = run_cli("sim", "serve", "--time-scale", "0")
     assert code == 2 and "--time-scale" in err
-

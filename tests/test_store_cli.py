@@ -13,9 +13,21 @@ from store_kill_writer import sample_metadata, sample_point
 
 from labq.store import RunWriter
 
-SHOW_KEYS = ["index", "device", "mode", "temperature_c_set", "temperature_c", "device_temperature_c", "pressure_pa",
-             "package", "method",
-             "f0_hz", "q", "q_sigma", "status"]
+SHOW_KEYS = [
+    "index",
+    "device",
+    "mode",
+    "temperature_c_set",
+    "temperature_c",
+    "device_temperature_c",
+    "pressure_pa",
+    "package",
+    "method",
+    "f0_hz",
+    "q",
+    "q_sigma",
+    "status",
+]
 
 
 @pytest.fixture

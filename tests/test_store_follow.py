@@ -33,8 +33,9 @@ def small_file(path: Path, n: int = 3) -> Path:
 
 def test_a_follower_polling_a_writer_sees_only_whole_committed_points(tmp_path):
     path, n = tmp_path / "run.h5", 300
-    writer = subprocess.Popen([sys.executable, str(WRITER), str(path), str(n)], cwd=REPO,
-                              stdout=subprocess.PIPE, text=True)  # fmt: skip
+    writer = subprocess.Popen(
+        [sys.executable, str(WRITER), str(path), str(n)], cwd=REPO, stdout=subprocess.PIPE, text=True
+    )
     try:
         assert writer.stdout.readline().strip() == "start"
         assert writer.stdout.readline().strip() == "ready"
@@ -140,8 +141,9 @@ def test_a_resumed_file_grows_the_snapshot_and_its_version(tmp_path):
     follower = Follower(path)
     before = follower.poll()
     with RunWriter.resume(path, durable=False) as writer:
-        writer.append(replace(sample_point(3, fr_points=64, rd_samples=128), status="failed", error="lock-in: timeout",
-                              fits=()))  # fmt: skip
+        writer.append(
+            replace(sample_point(3, fr_points=64, rd_samples=128), status="failed", error="lock-in: timeout", fits=())
+        )
     after = follower.poll()
     assert len(after.run) == len(before.run) + 1 and after.version == before.version + 1
     assert after.run.points["status"].iloc[-1] == "failed"

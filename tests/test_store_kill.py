@@ -49,8 +49,22 @@ def _kill_at_random(path: Path, rng: random.Random) -> list[int]:
 
 def _assert_same_point(run, index: int) -> None:
     got, want = run.point(index), sample_point(index)
-    for name in ("index", "device", "mode", "repeat", "package", "gauge_status", "method", "status",
-                 "reasons", "error", "truth", "conditions", "started_utc", "fits"):
+    for name in (
+        "index",
+        "device",
+        "mode",
+        "repeat",
+        "package",
+        "gauge_status",
+        "method",
+        "status",
+        "reasons",
+        "error",
+        "truth",
+        "conditions",
+        "started_utc",
+        "fits",
+    ):
         a, b = getattr(got, name), getattr(want, name)
         if name == "fits":
             assert [f.q for f in a] == [f.q for f in b]

@@ -52,20 +52,38 @@ def small_point(index: int) -> PointRecord:
 
 def bare_point(index: int) -> PointRecord:
     """A failed point: no traces, no fits, defaults everywhere."""
-    return PointRecord(index=index, device="gyro2", mode="sense", status="failed", error="chamber alarm: door",
-                       truth={})
+    return PointRecord(
+        index=index, device="gyro2", mode="sense", status="failed", error="chamber alarm: door", truth={}
+    )
 
 
 def odd_point(index: int) -> PointRecord:
     """Empty frequency response, a ring-down without filter data, a fit with neither flags nor extra."""
     fr = FrequencyResponse(np.zeros(0), np.zeros(0, complex), np.zeros(0), settings={})
-    rd = Ringdown(np.linspace(0, 1, 5), np.ones(5, complex) * (1 - 2j), demod_hz=9999.5, time_constant_s=None,
-                  filter_order=None, drive_off_time_s=12.0, settings={"nested": {"a": [1, 2, {"b": None}]}})
-    fit = SimpleNamespace(method="phase", f0_hz=1.0, f0_sigma_hz=None, q=2.0, q_sigma=math.inf, chi2_red=math.nan,
-                          n=None, flags=["x"])
-    return PointRecord(index=index, device="ω-dut", mode="drive", package="sealed", frequency_response=fr,
-                       ringdown=rd, fits=(fit,), gauge_status=GaugeStatus.ERROR, status="flagged",
-                       reasons=("gauge error",))
+    rd = Ringdown(
+        np.linspace(0, 1, 5),
+        np.ones(5, complex) * (1 - 2j),
+        demod_hz=9999.5,
+        time_constant_s=None,
+        filter_order=None,
+        drive_off_time_s=12.0,
+        settings={"nested": {"a": [1, 2, {"b": None}]}},
+    )
+    fit = SimpleNamespace(
+        method="phase", f0_hz=1.0, f0_sigma_hz=None, q=2.0, q_sigma=math.inf, chi2_red=math.nan, n=None, flags=["x"]
+    )
+    return PointRecord(
+        index=index,
+        device="ω-dut",
+        mode="drive",
+        package="sealed",
+        frequency_response=fr,
+        ringdown=rd,
+        fits=(fit,),
+        gauge_status=GaugeStatus.ERROR,
+        status="flagged",
+        reasons=("gauge error",),
+    )
 
 
 @pytest.fixture
@@ -80,8 +98,10 @@ def written(tmp_path):
 
 def test_metadata_round_trips_every_field(written):
     path, _ = written
-    assert_same(open_run(path).metadata, RunMetadata(**{
-        **dataclasses.asdict(sample_metadata()), "created_utc": open_run(path).metadata.created_utc}))
+    assert_same(
+        open_run(path).metadata,
+        RunMetadata(**{**dataclasses.asdict(sample_metadata()), "created_utc": open_run(path).metadata.created_utc}),
+    )
     m = open_run(path).metadata
     assert m.created_utc.endswith("Z") and m.schema_version == SCHEMA_VERSION and m.simulation is True and m.seed == 7
 

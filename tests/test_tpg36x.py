@@ -81,8 +81,16 @@ def test_connect_reads_the_model_from_either_form_of_ayt() -> None:
 def test_rs485_messages_end_with_cr_alone() -> None:
     # docs/instruments/tpg36x.md#link: no line feed may be sent on the RS-485 bus.
     clock = VirtualClock()
-    script = [(b"\x03", b""), (b"UNI,2\r", ACK), (b"UNI\r", ACK), (ENQ, b"2\r\n"), (b"AYT\r", ACK),
-              (ENQ, b"TPG362,PTG28290,1,010100,010100\r\n"), (b"PR1\r", ACK), (ENQ, b"0,2.0000E-02\r\n")]  # fmt: skip
+    script = [
+        (b"\x03", b""),
+        (b"UNI,2\r", ACK),
+        (b"UNI\r", ACK),
+        (ENQ, b"2\r\n"),
+        (b"AYT\r", ACK),
+        (ENQ, b"TPG362,PTG28290,1,010100,010100\r\n"),
+        (b"PR1\r", ACK),
+        (ENQ, b"0,2.0000E-02\r\n"),
+    ]
     port = ScriptedPort(script)
     gauge = TPG36x(PortLink(port, clock, "gauge"), name="gauge", clock=clock, interface="rs485")
     assert gauge.read_pressure_pa().pressure_pa == pytest.approx(0.02) and not port.script
@@ -101,9 +109,13 @@ def test_pr1_from_the_manual() -> None:
 def test_reading_converts_from_the_unit_the_gauge_reports() -> None:
     clock = VirtualClock()
     script = [
-        (b"\x03", b""), (b"UNI\r\n", ACK), (ENQ, b"1\r\n"),  # Torr, left as it was
-        (b"AYT\r\n", ACK), (ENQ, b"TPG361,PTG28040,1,010100,010100\r\n"),
-        (b"PR1\r\n", ACK), (ENQ, b"0,7.5006E-01\r\n"),
+        (b"\x03", b""),
+        (b"UNI\r\n", ACK),
+        (ENQ, b"1\r\n"),  # Torr, left as it was
+        (b"AYT\r\n", ACK),
+        (ENQ, b"TPG361,PTG28040,1,010100,010100\r\n"),
+        (b"PR1\r\n", ACK),
+        (ENQ, b"0,7.5006E-01\r\n"),
     ]
     gauge = TPG36x(PortLink(ScriptedPort(script), clock, "gauge"), name="gauge", clock=clock, unit_pa=False)
     assert gauge.read_pressure_pa().pressure_pa == pytest.approx(100.0, rel=1e-4)
@@ -275,9 +287,15 @@ def test_emulator_answers_the_mnemonic_table() -> None:
     assert ask(b"CAL,0.400,1.000") == NAK + b"0010\r\n"  # a linear gauge takes 0.500-2.000
     assert ask(b"CAL") == ACK + b"1.000,1.000\r\n"  # nothing stored by the refused set
     assert ask(b"FSR") == ACK + b"4,5\r\n"  # the CMR's 100 mbar full scale
-    for mnemonic, reply in ((b"LNG", b"0"), (b"DCD", b"2"), (b"TMP", b"27"), (b"PNR", b"010100"),
-                            (b"HDW", b"010100"), (b"MAC", b"00:A0:41:AE:9D:AD"),
-                            (b"ETH", b"0,192.168.1.10,255.255.255.0,192.168.1.1")):  # fmt: skip
+    for mnemonic, reply in (
+        (b"LNG", b"0"),
+        (b"DCD", b"2"),
+        (b"TMP", b"27"),
+        (b"PNR", b"010100"),
+        (b"HDW", b"010100"),
+        (b"MAC", b"00:A0:41:AE:9D:AD"),
+        (b"ETH", b"0,192.168.1.10,255.255.255.0,192.168.1.1"),
+    ):
         assert ask(mnemonic) == ACK + reply + b"\r\n", mnemonic
     assert ask(b"ETH,1") == ACK + b"1\r\n"
     assert ask(b"ETH,0,10.0.0.2,255.0.0.0,10.0.0.1") == ACK + b"0,10.0.0.2,255.0.0.0,10.0.0.1\r\n"

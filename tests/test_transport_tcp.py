@@ -63,8 +63,12 @@ def test_each_instrument_gets_its_own_loopback_port(served):
 
 def test_pyvisa_py_socket_resource_queries(served):
     rm = pyvisa.ResourceManager("@py")
-    inst = rm.open_resource(f"TCPIP0::127.0.0.1::{served.ports['scpi']}::SOCKET",
-                            read_termination="\n", write_termination="\n", timeout=2000)  # fmt: skip
+    inst = rm.open_resource(
+        f"TCPIP0::127.0.0.1::{served.ports['scpi']}::SOCKET",
+        read_termination="\n",
+        write_termination="\n",
+        timeout=2000,
+    )
     try:
         assert inst.query("*IDN?") == "LabQ,SCPI-TEST,0,1"
         for _ in range(20):  # write, write, query: the pattern the Nagle stall hits

@@ -170,8 +170,7 @@ def test_an_unknown_resource_is_not_found_and_a_link_reports_it_typed(rm, meter,
 
 def test_visa_link_over_labq_retries_a_silent_instrument_then_raises_typed(meter, lab):
     retry = RetryPolicy(attempts=3, backoff_s=0.1)
-    link = VisaLink("GPIB0::9::INSTR", name="meter", clock=lab.clock, visa_library="@labq", timeout_s=1.0,
-                    retry=retry)
+    link = VisaLink("GPIB0::9::INSTR", name="meter", clock=lab.clock, visa_library="@labq", timeout_s=1.0, retry=retry)
     assert link.transact(lambda: link.query("*IDN?")).startswith("LabQ")
     t0 = lab.clock.now()
     with pytest.raises(InstrumentTimeout, match="meter"):

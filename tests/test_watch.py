@@ -44,10 +44,17 @@ temperature_hold_s = 60
 def run_file(path: Path, n_plan: int = 4, points=None) -> Path:
     """A run file of `n_plan` planned points holding `points` (default: the first two, one failed)."""
     if points is None:
-        failed = replace(sample_point(1, fr_points=32, rd_samples=64), status="failed", fits=(),
-                         error="lockin1: no reply within 1 s (3 tries)")  # fmt: skip
-        retried = replace(sample_point(0, fr_points=32, rd_samples=64), status="flagged",
-                          reasons=("2 instrument fault(s) retried during the point",))  # fmt: skip
+        failed = replace(
+            sample_point(1, fr_points=32, rd_samples=64),
+            status="failed",
+            fits=(),
+            error="lockin1: no reply within 1 s (3 tries)",
+        )
+        retried = replace(
+            sample_point(0, fr_points=32, rd_samples=64),
+            status="flagged",
+            reasons=("2 instrument fault(s) retried during the point",),
+        )
         points = [retried, failed]
     with RunWriter.create(path, sample_metadata(n_plan=n_plan), durable=False) as writer:
         for p in points:
@@ -71,8 +78,9 @@ def test_the_status_board_publishes_the_point_in_flight_and_the_end(tmp_path):
     board = StatusBoard(out, total=4, done=1, estimate_lab_time_s=3600.0)
     assert read_status(out)["state"] == "running" and read_status(out)["done"] == 1
     point = PlannedPoint(2, "gyro1", "drive", 0, 20.0, float("nan"), 0.5, "ringdown")
-    board(Event("status", 1, 4, message="settling at 20 °C", phase="settle", point=point, lab_time_s=60.0,
-                link_faults=3))
+    board(
+        Event("status", 1, 4, message="settling at 20 °C", phase="settle", point=point, lab_time_s=60.0, link_faults=3)
+    )
     status = read_status(out)
     assert status["phase"] == "settle" and status["point"]["index"] == 2 and status["link_faults"] == 3
     assert status["point"]["pressure_pa_set"] is None  # NaN never reaches the JSON
@@ -137,8 +145,16 @@ def test_a_running_status_names_the_point_in_flight(tmp_path):
 
     path = run_file(tmp_path / "run.h5")
     board = StatusBoard(path, total=4, done=2, estimate_lab_time_s=None)
-    board(Event("status", 2, 4, message="gyro1/drive: ring-down", phase="ring-down",
-                point=PlannedPoint(2, "gyro1", "drive", 0, 22.0, float("nan"), 0.05, "auto")))  # fmt: skip
+    board(
+        Event(
+            "status",
+            2,
+            4,
+            message="gyro1/drive: ring-down",
+            phase="ring-down",
+            point=PlannedPoint(2, "gyro1", "drive", 0, 22.0, float("nan"), 0.05, "auto"),
+        )
+    )
     state = state_of(path)
     assert state["state"] == "running"
     assert state["in_flight"]["index"] == 2 and state["in_flight"]["phase"] == "ring-down"
@@ -171,7 +187,7 @@ def test_the_server_serves_the_page_its_script_state_and_figures(served):
     code, headers, body = get(served + "/")
     assert code == 200 and b'id="stored"' in body and headers["Content-Type"].startswith("text/html")
     assert "default-src 'self'" in headers["Content-Security-Policy"]
-    assert b"http" not in body.replace(b'http-equiv', b"")  # nothing fetched from elsewhere
+    assert b"http" not in body.replace(b"http-equiv", b"")  # nothing fetched from elsewhere
     for route in ("/watch.js", "/watch.css"):
         code, _, body = get(served + route)
         assert code == 200 and b"http://" not in body and b"https://" not in body
@@ -270,8 +286,12 @@ def test_a_bad_notify_command_is_refused_before_anything_runs(run_cli, tmp_path,
 def test_a_run_killed_mid_way_is_watched_as_killed(tmp_path):
     protocol, out = tmp_path / "three.toml", tmp_path / "run.h5"
     protocol.write_text(ONE_POINT.format(temperatures="20.0, 25.0, 30.0, 35.0"))
-    run = subprocess.Popen([sys.executable, "-m", "labq", "run", str(protocol), "--bench", str(SIM), "--out", str(out),
-                            "--quiet"], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    run = subprocess.Popen(
+        [sys.executable, "-m", "labq", "run", str(protocol), "--bench", str(SIM), "--out", str(out), "--quiet"],
+        cwd=REPO,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and run.poll() is None:

@@ -179,8 +179,10 @@ def test_alarm_status_codes(alarm1: int, alarm2: int, messages: tuple[str, ...])
         return frame + crc16_modbus(frame)
 
     read = {r: H("01 03") + r.to_bytes(2, "big") + H("00 01") for r in (102, 106, 200, 2000)}
-    script = [(f + crc16_modbus(f), reply(v)) for f, v in
-              ((read[102], alarm1), (read[106], alarm2), (read[200], 0), (read[2000], 1))]  # fmt: skip
+    script = [
+        (f + crc16_modbus(f), reply(v))
+        for f, v in ((read[102], alarm1), (read[106], alarm2), (read[200], 0), (read[2000], 1))
+    ]
     chamber, port = scripted(script)
     status = chamber.status()
     assert status.messages == messages and status.alarm is bool(messages) and status.mode == "CONSTANT"
@@ -294,8 +296,9 @@ def test_emulator_answers_the_block_100_108() -> None:
     assert words(f4.feed(read_frame(103, 5)))[0::4] == [0, 0]  # control off: no output
 
 
-@pytest.mark.parametrize(("text", "error", "status"), [("high limit", 0, 1), ("low limit", 0, 2),
-                                                       ("sensor break", 1, 11)])  # fmt: skip
+@pytest.mark.parametrize(
+    ("text", "error", "status"), [("high limit", 0, 1), ("low limit", 0, 2), ("sensor break", 1, 11)]
+)
 def test_emulator_alarm_status_follows_the_world(text: str, error: int, status: int) -> None:
     lab = stand_in_lab()
     f4 = WatlowF4Emulator(lab, "chamber")
@@ -395,8 +398,9 @@ def test_chamber_faults_reach_the_world_and_the_wire() -> None:
 
 
 # --- faults in process, and the real stack against `labq sim serve` -----------------------------
-@pytest.mark.parametrize("faults", [{"disconnect_after_writes": 4}, {"timeout_probability": 0.2},
-                                    {"corrupt_byte_probability": 0.02}])
+@pytest.mark.parametrize(
+    "faults", [{"disconnect_after_writes": 4}, {"timeout_probability": 0.2}, {"corrupt_byte_probability": 0.02}]
+)
 def test_link_faults_end_in_a_retry_or_a_typed_error(faults: dict[str, Any]) -> None:
     lab = stand_in_lab()
     with labqsim_serial("f4-faults", WatlowF4Emulator(lab, "chamber"), faults, seed=3) as url:

@@ -34,9 +34,16 @@ def _today_q(dut, t, p):
     """The truth as it was before model-form deviations: the model with the hidden x and s."""
     pressure, package = (dut.sealing_pressure_pa, "sealed") if dut.package == "sealed" else (p, "open")
     return float(
-        budget(dut.device, "drive", t, pressure, package,
-               extra_inverse_q=dut.hidden.extra_inverse_q["drive"], air_scale=dut.hidden.air_scale).q["total"]
-    )  # fmt: skip
+        budget(
+            dut.device,
+            "drive",
+            t,
+            pressure,
+            package,
+            extra_inverse_q=dut.hidden.extra_inverse_q["drive"],
+            air_scale=dut.hidden.air_scale,
+        ).q["total"]
+    )
 
 
 @pytest.mark.parametrize("package", ["open", "sealed"])
@@ -98,9 +105,16 @@ def _with_surfaces(device, change):
 
 def _q(device, dut, t, p):
     return float(
-        budget(device, "drive", t, p, "open", extra_inverse_q=dut.hidden.extra_inverse_q["drive"],
-               air_scale=dut.hidden.air_scale).q["total"]
-    )  # fmt: skip
+        budget(
+            device,
+            "drive",
+            t,
+            p,
+            "open",
+            extra_inverse_q=dut.hidden.extra_inverse_q["drive"],
+            air_scale=dut.hidden.air_scale,
+        ).q["total"]
+    )
 
 
 def test_squeeze_film_is_the_films_model_of_the_added_plates():
@@ -167,8 +181,15 @@ def test_sealed_gas_density_changes_with_temperature():
     for t in (-40.0, 60.0):
         p_seal = dut.sealing_pressure_pa * (1 + alpha * (t - seal_c))
         assert dut.gas_pressure_pa(0.0, t) == pytest.approx(sealed_gas_pressure_pa(p_seal, seal_c, t))
-        want = budget(dut.device, "drive", t, p_seal, "sealed", extra_inverse_q=dut.hidden.extra_inverse_q["drive"],
-                      air_scale=dut.hidden.air_scale).q["total"]  # fmt: skip
+        want = budget(
+            dut.device,
+            "drive",
+            t,
+            p_seal,
+            "sealed",
+            extra_inverse_q=dut.hidden.extra_inverse_q["drive"],
+            air_scale=dut.hidden.air_scale,
+        ).q["total"]
         assert dut.true_q("drive", t, 0.0) == pytest.approx(float(want), rel=1e-12)
     assert dut.true_q("drive", 60.0, 0.0) < _today_q(dut, 60.0, 0.0)  # outgassing: more gas when hot
     open_ = _lab({"gas_density": True}, hidden={"gas_density_per_k": alpha}).duts["g"]

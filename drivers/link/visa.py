@@ -135,8 +135,12 @@ class VisaLink(Link):
         def exchange() -> np.ndarray:
             try:
                 return self.resource.query_binary_values(
-                    text, datatype="d", is_big_endian=big_endian, container=np.asarray,
-                    header_fmt="ieee", expect_termination=True,
+                    text,
+                    datatype="d",
+                    is_big_endian=big_endian,
+                    container=np.asarray,
+                    header_fmt="ieee",
+                    expect_termination=True,
                 )
             except (ValueError, pyvisa.errors.InvalidBinaryFormat) as exc:
                 got = str(exc).encode()

@@ -147,9 +147,15 @@ class Score:
     reach_s: float = math.inf  # lab seconds of the cheapest such plan that meets every target (inf: none)
 
     def as_dict(self) -> dict[str, object]:
-        return {"candidate": self.candidate, "cost_s": round(self.cost_s, 3), "gain_nats": self.gain,
-                "per_parameter": self.per_parameter, "score_nats_per_h": self.score,
-                "plan": list(self.plan), "reach_s": self.reach_s if math.isfinite(self.reach_s) else None}  # fmt: skip
+        return {
+            "candidate": self.candidate,
+            "cost_s": round(self.cost_s, 3),
+            "gain_nats": self.gain,
+            "per_parameter": self.per_parameter,
+            "score_nats_per_h": self.score,
+            "plan": list(self.plan),
+            "reach_s": self.reach_s if math.isfinite(self.reach_s) else None,
+        }
 
 
 def best(scores: Sequence[Score]) -> Score | None:

@@ -104,8 +104,14 @@ class Bench:
 
     def snapshot(self) -> dict[str, Any]:
         """The bench and every instrument's settings, for the run file."""
-        snap: dict[str, Any] = {"bench": {"name": self.spec.name, "path": self.spec.path,
-                                          "clock": self.spec.clock, "simulated": self.spec.simulated}}  # fmt: skip
+        snap: dict[str, Any] = {
+            "bench": {
+                "name": self.spec.name,
+                "path": self.spec.path,
+                "clock": self.spec.clock,
+                "simulated": self.spec.simulated,
+            }
+        }
         instruments: dict[str, Any] = {}
         for name, driver in self.instruments.items():
             try:
@@ -204,23 +210,27 @@ def open_instrument(inst: InstrumentSpec, clock: Clock, *, source: str = "bench"
     try:
         cls = driver_class(inst.driver)
     except (ImportError, AttributeError) as exc:
-        raise InputError(source, f"driver {inst.driver!r} is not available: {exc}",
-                         field=f"instruments.{inst.name}.driver") from None  # fmt: skip
+        raise InputError(
+            source, f"driver {inst.driver!r} is not available: {exc}", field=f"instruments.{inst.name}.driver"
+        ) from None
     retry = RetryPolicy(attempts=inst.retry_attempts, backoff_s=inst.retry_backoff_s)
     timing = {"timeout_s": inst.timeout_s} if inst.timeout_s is not None else {}
     link: VisaLink | SerialLink
     if inst.resource is not None:
-        terms = {k: v for k, v in (("read_termination", inst.read_termination),
-                                   ("write_termination", inst.write_termination)) if v is not None}  # fmt: skip
-        link = VisaLink(inst.resource, name=inst.name, clock=clock, visa_library=inst.visa_library,
-                        retry=retry, **terms, **timing)  # fmt: skip
+        terms = {
+            k: v
+            for k, v in (("read_termination", inst.read_termination), ("write_termination", inst.write_termination))
+            if v is not None
+        }
+        link = VisaLink(
+            inst.resource, name=inst.name, clock=clock, visa_library=inst.visa_library, retry=retry, **terms, **timing
+        )
     else:
         if inst.in_process:
             from labq.bench.simulation import enable_in_process_serial
 
             enable_in_process_serial()
-        link = SerialLink(str(inst.port), name=inst.name, clock=clock, baudrate=inst.baudrate, retry=retry,
-                          **timing)  # fmt: skip
+        link = SerialLink(str(inst.port), name=inst.name, clock=clock, baudrate=inst.baudrate, retry=retry, **timing)
     try:
         return cls(link, name=inst.name, clock=clock, limits=dict(inst.limits), **inst.options)
     except TypeError as exc:

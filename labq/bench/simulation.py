@@ -126,8 +126,9 @@ def _emulator(spec: BenchSpec, inst: InstrumentSpec, lab: Lab) -> Emulator:
     try:
         cls = emulator_class(inst.driver)
     except (ImportError, AttributeError) as exc:
-        raise InputError(spec.path, f"no emulator for driver {inst.driver!r}: {exc}",
-                         field=f"instruments.{inst.name}.driver") from None  # fmt: skip
+        raise InputError(
+            spec.path, f"no emulator for driver {inst.driver!r}: {exc}", field=f"instruments.{inst.name}.driver"
+        ) from None
     options = dict(inst.sim_options)
     if inst.emulator_faults:
         options["faults"] = dict(inst.emulator_faults)

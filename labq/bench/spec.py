@@ -194,11 +194,16 @@ def parse_bench(text: str, source: str, *, recorded: bool = False, folder: Path 
     in_process = [s for s in instruments.values() if s.in_process]
     if in_process and len(in_process) != len(instruments):
         odd = next(s for s in instruments.values() if not s.in_process)
-        raise root.error(f"instruments.{odd.name}", "mixes in-process simulated instruments (@labq, "
-                         "labqsim://) with external ones on one bench")  # fmt: skip
+        raise root.error(
+            f"instruments.{odd.name}",
+            "mixes in-process simulated instruments (@labq, labqsim://) with external ones on one bench",
+        )
     if in_process and not simulated:
-        raise root.error("simulation", f"missing: instrument {in_process[0].name!r} is in-process "
-                         "(@labq / labqsim://), which needs a [simulation] world")  # fmt: skip
+        raise root.error(
+            "simulation",
+            f"missing: instrument {in_process[0].name!r} is in-process "
+            "(@labq / labqsim://), which needs a [simulation] world",
+        )
     if clock == "virtual" and not in_process:
         raise head.error("clock", "a virtual clock needs in-process simulated instruments (@labq, labqsim://)")
     for inst in instruments.values():
@@ -207,14 +212,17 @@ def parse_bench(text: str, source: str, *, recorded: bool = False, folder: Path 
     for role in SINGLE_ROLES:
         holders = [s.name for s in instruments.values() if s.role == role]
         if len(holders) > 1:
-            raise root.error(f"instruments.{holders[1]}.role", f"a bench has one {role}; "
-                             f"{holders[0]!r} already is")  # fmt: skip
+            raise root.error(f"instruments.{holders[1]}.role", f"a bench has one {role}; {holders[0]!r} already is")
 
-    duts = {n: _dut(n, t, instruments, simulated, recorded, folder) for n, t in root.tables("duts")
-            } if root.has("duts") else {}  # fmt: skip
+    duts = (
+        {n: _dut(n, t, instruments, simulated, recorded, folder) for n, t in root.tables("duts")}
+        if root.has("duts")
+        else {}
+    )
     manual = _manual_pressure(root, instruments) if root.has("manual_pressure") else None
-    spec = BenchSpec(source, text, name, clock, time_scale, seed, simulated, bool(in_process), instruments,
-                     duts, doc, manual)  # fmt: skip
+    spec = BenchSpec(
+        source, text, name, clock, time_scale, seed, simulated, bool(in_process), instruments, duts, doc, manual
+    )
     if simulated and not recorded:
         from labq.bench.simulation import check_world
 
@@ -234,8 +242,11 @@ def _manual_pressure(root: Fields, instruments: dict[str, InstrumentSpec]) -> di
     if not any(s.role == "gauge" for s in instruments.values()):
         raise t.error(None, "a manual pressure controller needs a gauge on the bench to confirm the pressure")
     maxima = {"tolerance_fraction": 1.0, "tolerance_pa": B.PRESSURE_PA[1], "poll_s": B.POLL_MAX_S}
-    values = {k: t.number(k, positive=k != "tolerance_pa", nonnegative=True, maximum=maxima.get(k, B.WAIT_MAX_S))
-              for k in MANUAL_PRESSURE_KEYS if t.has(k)}  # fmt: skip
+    values = {
+        k: t.number(k, positive=k != "tolerance_pa", nonnegative=True, maximum=maxima.get(k, B.WAIT_MAX_S))
+        for k in MANUAL_PRESSURE_KEYS
+        if t.has(k)
+    }
     if values.get("tolerance_fraction", 0.05) + values.get("tolerance_pa", 0.0) <= 0:
         raise t.error("tolerance_fraction", "a tolerance (fraction or pa) must be positive")
     return values
@@ -264,15 +275,20 @@ def _instrument(name: str, t: Fields, seed: int) -> InstrumentSpec:
             raise t.error("port", f"not a serial port or pyserial URL: {port!r}")
         if scheme is not None and scheme not in SERIAL_SCHEMES:
             allowed = ", ".join(f"{s}://" for s in SERIAL_SCHEMES)
-            raise t.error("port", f"pyserial URL scheme {scheme!r} is not allowed (one of: {allowed}, or a "
-                          "device such as /dev/ttyUSB0)")  # fmt: skip
+            raise t.error(
+                "port",
+                f"pyserial URL scheme {scheme!r} is not allowed (one of: {allowed}, or a device such as /dev/ttyUSB0)",
+            )
     visa_library = t.string("visa_library", "@py")
     if port is not None and t.has("visa_library"):
         raise t.error("visa_library", "only for a VISA resource, not a serial port")
     if visa_library not in VISA_LIBRARIES:
-        raise t.error("visa_library", f"must be one of {', '.join(repr(v) for v in VISA_LIBRARIES)} (a path "
-                      "or another backend would load code named by the bench file), not "
-                      f"{visa_library!r}")  # fmt: skip
+        raise t.error(
+            "visa_library",
+            f"must be one of {', '.join(repr(v) for v in VISA_LIBRARIES)} (a path "
+            "or another backend would load code named by the bench file), not "
+            f"{visa_library!r}",
+        )
     for key in ("read_termination", "write_termination"):
         if t.has(key) and resource is None:
             raise t.error(key, "only for a VISA resource (a serial driver frames its own commands)")
@@ -286,10 +302,24 @@ def _instrument(name: str, t: Fields, seed: int) -> InstrumentSpec:
     options = {k: v for k, v in t.data.items() if k not in LINK_KEYS}
     _check_options(t, driver, options, limits)
     return InstrumentSpec(
-        name, driver, role, resource, port, visa_library, timeout_s, baudrate,
-        _opt_str(t, "read_termination"), _opt_str(t, "write_termination"), attempts, backoff_s,
-        options, limits, faults, emulator_faults, sim_options,
-    )  # fmt: skip
+        name,
+        driver,
+        role,
+        resource,
+        port,
+        visa_library,
+        timeout_s,
+        baudrate,
+        _opt_str(t, "read_termination"),
+        _opt_str(t, "write_termination"),
+        attempts,
+        backoff_s,
+        options,
+        limits,
+        faults,
+        emulator_faults,
+        sim_options,
+    )
 
 
 def _opt_str(t: Fields, key: str) -> str | None:
@@ -371,8 +401,11 @@ def _check_options(t: Fields, driver: str, options: dict[str, Any], limits: dict
             for lim in matching:
                 if not lim.minimum <= value <= lim.maximum:
                     given = "" if key in options else f" (the driver's default; set {key})"
-                    raise t.error(key, f"{value:g}{given} is outside this instrument's {lim.name} limits "
-                                  f"[{lim.minimum:g}, {lim.maximum:g}]: its safe state must lie within")  # fmt: skip
+                    raise t.error(
+                        key,
+                        f"{value:g}{given} is outside this instrument's {lim.name} limits "
+                        f"[{lim.minimum:g}, {lim.maximum:g}]: its safe state must lie within",
+                    )
         if key == "safe_mode" and isinstance(value, str):
             modes = getattr(inspect.getmodule(cls), "SAFE_MODES", None)
             if modes is not None and value.upper() not in modes:

@@ -10,9 +10,7 @@ import typer
 
 from labq.errors import InputError
 
-app = typer.Typer(
-    help="The Q loss-budget model: budget at one condition, curves over T or P.", no_args_is_help=True
-)
+app = typer.Typer(help="The Q loss-budget model: budget at one condition, curves over T or P.", no_args_is_help=True)
 
 MECHANISMS = ("thermoelastic", "anchor", "surface", "akhiezer", "air")
 ABSOLUTE_ZERO_C = -273.15

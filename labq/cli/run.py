@@ -88,10 +88,13 @@ def _print_choices(prepared: Any) -> None:
 
     protocol, spec = prepared.protocol, prepared.protocol.adaptive
     targets = ", ".join(f"{t.parameter} σ ≤ {t.text()}" for t in spec.targets)
-    typer.echo(f"protocol {protocol.name}: adaptive, {len(protocol.duts)} DUT(s), targets {targets}, "
-               f"budget {_lab_time(spec.budget_s)} on {prepared.bench_spec.path}")  # fmt: skip
-    typer.echo("first choices (predicted: each point taken as measured with its expected σ, so only the "
-               "uncertainties move):")  # fmt: skip
+    typer.echo(
+        f"protocol {protocol.name}: adaptive, {len(protocol.duts)} DUT(s), targets {targets}, "
+        f"budget {_lab_time(spec.budget_s)} on {prepared.bench_spec.path}"
+    )
+    typer.echo(
+        "first choices (predicted: each point taken as measured with its expected σ, so only the uncertainties move):"
+    )
     for decision in preview(prepared.protocol, prepared.bench_spec, prepared.wiring):
         typer.echo(f"  {decision['n']:3d}  {decision['kind']:<5} {decision['why']}")
 
@@ -121,8 +124,13 @@ def _notify(argv: list[str] | None, out: Path, outcome: str, message: str, count
 
     if argv is None:
         return
-    env = {**os.environ, "LABQ_RUN_FILE": str(out.resolve()), "LABQ_OUTCOME": outcome, "LABQ_MESSAGE": message,
-           **{f"LABQ_POINTS_{k.upper()}": str(v) for k, v in counts.items()}}  # fmt: skip
+    env = {
+        **os.environ,
+        "LABQ_RUN_FILE": str(out.resolve()),
+        "LABQ_OUTCOME": outcome,
+        "LABQ_MESSAGE": message,
+        **{f"LABQ_POINTS_{k.upper()}": str(v) for k, v in counts.items()},
+    }
     try:
         code = subprocess.run(argv, env=env, stdin=subprocess.DEVNULL, timeout=NOTIFY_TIMEOUT_S).returncode
     except subprocess.TimeoutExpired:
@@ -182,8 +190,11 @@ def _resume(path: Path, bench: str | None, use_new_bench: bool, dry_run: bool) -
         raise
     if writer is not None:
         if writer.repaired is not None:
-            typer.echo(f"labq: {path} could not be reopened for writing: its intact points were copied into a "
-                       f"fresh {path}; the original is kept as {writer.repaired}", err=True)  # fmt: skip
+            typer.echo(
+                f"labq: {path} could not be reopened for writing: its intact points were copied into a "
+                f"fresh {path}; the original is kept as {writer.repaired}",
+                err=True,
+            )
         for damage in writer.damaged:
             typer.echo(f"labq: {path}: DAMAGED, measured again: {damage.problem}", err=True)
     return prepared, writer
@@ -196,8 +207,10 @@ def run(
     ] = None,
     bench: Annotated[
         str | None,
-        typer.Option("--bench", help="Bench file, or a built-in one: sim (the default), sim_tcp. With --resume: "
-                     "must be the stored one."),
+        typer.Option(
+            "--bench",
+            help="Bench file, or a built-in one: sim (the default), sim_tcp. With --resume: must be the stored one.",
+        ),
     ] = None,
     out: Annotated[Path | None, typer.Option("--out", help="Run file to write (default runs/NAME-TIME.h5).")] = None,
     seed: Annotated[int | None, typer.Option("--seed", help="Seed of the simulated lab.")] = None,
@@ -210,7 +223,8 @@ def run(
     notify: Annotated[
         str | None,
         typer.Option(
-            "--notify", metavar="CMD",
+            "--notify",
+            metavar="CMD",
             help="Run CMD when the run ends, fails or stops (alarm, fault, signal); its environment holds "
             "LABQ_RUN_FILE, LABQ_OUTCOME (finished|alarm|fault|interrupted|error), LABQ_MESSAGE and the "
             "LABQ_POINTS_* counts.",

@@ -53,8 +53,9 @@ def serve(
 
     spec = load_bench(bench)
     if not spec.simulated:
-        raise InputError(str(bench), "missing: labq sim serve needs a bench with a [simulation] world",
-                         field="simulation")  # fmt: skip
+        raise InputError(
+            str(bench), "missing: labq sim serve needs a bench with a [simulation] world", field="simulation"
+        )
     scale = spec.time_scale if time_scale is None else time_scale
     if not scale > 0:
         raise InputError("--time-scale", f"must be > 0, not {scale:g}")

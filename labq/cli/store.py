@@ -49,11 +49,15 @@ def _integrity_warnings(run: dict) -> list[str]:
     """What the reader of a summary must know about what could not be checked or did not pass."""
     integrity, lines = run["integrity"], []
     if integrity["missing_bytes"]:
-        lines.append(f"WARNING: the file is cut short by {integrity['missing_bytes']} bytes; read with them as "
-                     "zeros, only points that pass their checksums are shown")  # fmt: skip
+        lines.append(
+            f"WARNING: the file is cut short by {integrity['missing_bytes']} bytes; read with them as "
+            "zeros, only points that pass their checksums are shown"
+        )
     if not integrity["summaries_checked"]:
-        lines.append(f"note: schema {run['schema_version']} file: its summary rows carry no checksum (only "
-                     "traces and texts can be checked, with --verify)")  # fmt: skip
+        lines.append(
+            f"note: schema {run['schema_version']} file: its summary rows carry no checksum (only "
+            "traces and texts can be checked, with --verify)"
+        )
     lines += [f"DAMAGED: {d['problem']}" for d in integrity["damaged"]]
     return lines
 
@@ -103,8 +107,10 @@ def _text(summary: dict) -> str:
         lines.append(f"  instrument {name}: {identity}")
     if points:
         lines.append("")
-        lines.append(f"{'index':>6} {'device':<12} {'mode':<8} {'T_set/C':>8} {'T/C':>8} {'p/Pa':>10} "
-                     f"{'package':<7} {'method':<12} {'f0/Hz':>14} {'Q':>10} {'Q sigma':>9}  status")
+        lines.append(
+            f"{'index':>6} {'device':<12} {'mode':<8} {'T_set/C':>8} {'T/C':>8} {'p/Pa':>10} "
+            f"{'package':<7} {'method':<12} {'f0/Hz':>14} {'Q':>10} {'Q sigma':>9}  status"
+        )
         for p in points:
             lines.append(
                 f"{p['index']:>6} {p['device']:<12.12} {p['mode']:<8.8} {_num(p['temperature_c_set'], '.2f'):>8} "
@@ -147,8 +153,9 @@ def _printable(text: str) -> str:
     """`text` with control and format characters (a terminal escape in a DUT name or a note) made visible."""
     import unicodedata
 
-    return "".join(c if c == "\n" or unicodedata.category(c) not in ("Cc", "Cf") else f"\\x{{{ord(c):x}}}"
-                   for c in text)  # fmt: skip
+    return "".join(
+        c if c == "\n" or unicodedata.category(c) not in ("Cc", "Cf") else f"\\x{{{ord(c):x}}}" for c in text
+    )
 
 
 def _num(value: float | None, spec: str) -> str:

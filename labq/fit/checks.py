@@ -68,9 +68,7 @@ def neighbour_correlation(residual: np.ndarray) -> float:
     return float(np.vdot(r[:-1], r[1:]).real / power) if power > 0 and r.size > 2 else 0.0
 
 
-def filtered_noise_autocorrelation(
-    dt_s: float, time_constant_s: float | None, filter_order: int | None
-) -> np.ndarray:
+def filtered_noise_autocorrelation(dt_s: float, time_constant_s: float | None, filter_order: int | None) -> np.ndarray:
     """ρ(k·dt) for k = 0, 1, ... until it falls under 1e-9: the output autocorrelation of white noise
     behind an n-stage RC filter (the Matérn form in `filtered_noise_correlation`); [1.0] with no filter."""
     if not time_constant_s or not dt_s > 0:

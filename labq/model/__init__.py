@@ -1,9 +1,9 @@
 """The Q loss-budget model: pure, vectorised numpy, usable on its own.
 
-    device = load_device("data/devices/mcvg_2018.toml")
-    b = budget(device, "drive", temperature_c=20.0, pressure_pa=10.0, package="sealed")
-    b.q["total"], b.share_percent["air"], b.dominant          # 42406, 75.26, "air"
-    band = prediction_band(device, "drive", 20.0, [0.017, 10.0, 3000.0])   # .low, .high at 95 %
+device = load_device("data/devices/mcvg_2018.toml")
+b = budget(device, "drive", temperature_c=20.0, pressure_pa=10.0, package="sealed")
+b.q["total"], b.share_percent["air"], b.dominant          # 42406, 75.26, "air"
+band = prediction_band(device, "drive", 20.0, [0.017, 10.0, 3000.0])   # .low, .high at 95 %
 """
 
 from labq.model.band import Band, prediction_band

@@ -152,8 +152,10 @@ def _squeeze(surface: Surface, gas: GasState) -> np.ndarray:
     reynolds = mu_eff * long_m * short_m**3 / d0**3 * blech_factor(sigma, short_m / long_m)
     escape_m = long_m * short_m / (long_m + short_m)
     area = long_m * short_m
-    bao = area * free_molecular_shear_per_area(gas.pressure_pa, gas.temperature_k, gas.molar_mass_kg_mol) * (
-        escape_m / d0
+    bao = (
+        area
+        * free_molecular_shear_per_area(gas.pressure_pa, gas.temperature_k, gas.molar_mass_kg_mol)
+        * (escape_m / d0)
     )
     return np.maximum(reynolds, bao)
 

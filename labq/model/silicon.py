@@ -115,8 +115,7 @@ class Material:
             self.density_kg_m3,
             self.youngs_modulus_pa * e_ratio,
             self.thermal_expansion_per_k * (thermal_expansion_per_k(t_k) / thermal_expansion_per_k(ref_k)),
-            self.thermal_conductivity_w_mk
-            * (thermal_conductivity_w_mk(t_k) / thermal_conductivity_w_mk(ref_k)),
+            self.thermal_conductivity_w_mk * (thermal_conductivity_w_mk(t_k) / thermal_conductivity_w_mk(ref_k)),
             self.specific_heat_j_kgk * (specific_heat_j_kgk(t_k) / specific_heat_j_kgk(ref_k)),
         )
 

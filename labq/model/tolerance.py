@@ -99,9 +99,12 @@ def parse_tolerances(t: Fields, data: dict[str, Any]) -> tuple[Tolerance, ...]:
         tol = Tolerance(key, sigma, relative)
         values = container[last] if isinstance(container[last], list) else [container[last]]
         if any(tol.sigma_of(float(v)) > MAX_RELATIVE_SIGMA * abs(float(v)) for v in values):
-            raise InputError(t.source, f"a 1σ tolerance above {100 * MAX_RELATIVE_SIGMA:g} % of the value is not a "
-                             f"tolerance (the linearised band means nothing there), not {raw!r}",
-                             field=f'tolerances."{key}"')  # fmt: skip
+            raise InputError(
+                t.source,
+                f"a 1σ tolerance above {100 * MAX_RELATIVE_SIGMA:g} % of the value is not a "
+                f"tolerance (the linearised band means nothing there), not {raw!r}",
+                field=f'tolerances."{key}"',
+            )
         out.append(tol)
     return tuple(out)
 

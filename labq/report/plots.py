@@ -221,8 +221,9 @@ def _residuals(
         i0 = rows[0]
         grid, t_grid, p_grid = _curve_grid(cmp, rows, axis)
         band = prediction_band(models[cmp.table.model_key[i0]], cmp.mode[i0], t_grid, p_grid, cmp.table.package[i0])
-        ax.fill_between(grid, 100.0 * (band.low / band.q - 1.0), 100.0 * (band.high / band.q - 1.0), color="0.6",
-                        alpha=0.3, lw=0)
+        ax.fill_between(
+            grid, 100.0 * (band.low / band.q - 1.0), 100.0 * (band.high / band.q - 1.0), color="0.6", alpha=0.3, lw=0
+        )
         ax.axhline(0.0, color="0.4", lw=0.8)
         ax.plot(x[keep], cmp.error_percent[keep], "o", ms=4, color="C3", label="model")
         if np.isfinite(after[keep]).any():

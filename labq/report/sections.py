@@ -19,7 +19,6 @@ def _notes(note: np.ndarray) -> dict[str, int]:
     return dict(zip(list(texts), [int(c) for c in counts], strict=True))
 
 
-
 @dataclass(frozen=True)
 class Section:
     """A titled table with notes: what both the Markdown and the HTML renderers draw."""

@@ -79,8 +79,14 @@ def true_device(device: Any, deviation: str | None, mode: str = "drive") -> Any:
 
         def add(surfaces: list[dict[str, Any]]) -> None:
             surfaces.append(
-                {"name": "stoppers", "motion": "squeeze", "length_m": 100e-6, "width_m": 20e-6, "gap_m": 2e-6,
-                 "count": 400}
+                {
+                    "name": "stoppers",
+                    "motion": "squeeze",
+                    "length_m": 100e-6,
+                    "width_m": 20e-6,
+                    "gap_m": 2e-6,
+                    "count": 400,
+                }
             )
 
         return _with_surfaces(device, mode, add)
@@ -166,4 +172,3 @@ def diagnose_synthetic(device: Any, deviation: str | None, seed: int, **kwargs: 
     cmp = compare(table, models)
     findings, _ = diagnose(cmp, calibrate(cmp, models), models)
     return findings
-

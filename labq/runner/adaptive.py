@@ -55,9 +55,17 @@ def observation_of(record: Any) -> Observation:
     if getattr(record, "status", "ok") == "failed":
         q = math.nan
     t = record.temperature_c if math.isfinite(record.temperature_c) else record.temperature_c_set
-    return Observation(int(record.index), str(record.device), str(record.mode), float(t), float(record.pressure_pa),
-                       float(q), float(q_sigma), str(record.method),
-                       float(record.time_end_s - record.time_start_s))  # fmt: skip
+    return Observation(
+        int(record.index),
+        str(record.device),
+        str(record.mode),
+        float(t),
+        float(record.pressure_pa),
+        float(q),
+        float(q_sigma),
+        str(record.method),
+        float(record.time_end_s - record.time_start_s),
+    )
 
 
 @dataclass
@@ -76,9 +84,15 @@ class Fitted:
 class AdaptiveChooser:
     """Decides the next points of an adaptive protocol; `log` stores each decision (None: a preview)."""
 
-    def __init__(self, protocol: Protocol, bench_spec: Any, wiring: dict[str, Wiring], log: Any = None,
-                 observations: list[Observation] | None = None, decisions: list[dict[str, Any]] | None = None
-                 ) -> None:  # fmt: skip
+    def __init__(
+        self,
+        protocol: Protocol,
+        bench_spec: Any,
+        wiring: dict[str, Wiring],
+        log: Any = None,
+        observations: list[Observation] | None = None,
+        decisions: list[dict[str, Any]] | None = None,
+    ) -> None:
         assert protocol.adaptive is not None
         self.protocol, self.spec, self.wiring, self.log = protocol, protocol.adaptive, wiring, log
         self.observations = list(observations or [])
@@ -137,15 +151,17 @@ class AdaptiveChooser:
             sig = np.where(np.isfinite(sig) & (sig > 0), sig, spec.q_sigma_relative)
             air_prior = spec.prior_sigma["air_scale"] if "air_scale" in names else None
             if len(obs) + (air_prior is not None) > len(names):
-                fit = fit_log_q(q, sig, inv_i, inv_a, names, air_prior,
-                                terms={"extra_inverse_q_per_k": t - REFERENCE_TEMPERATURE_C})  # fmt: skip
+                fit = fit_log_q(
+                    q, sig, inv_i, inv_a, names, air_prior, terms={"extra_inverse_q_per_k": t - REFERENCE_TEMPERATURE_C}
+                )
                 if fit.ok and fit.covariance is not None:
                     inflation = fit.chi2_red if "inflated" in fit.sigma_from else 1.0
                     if spec.without_one:
                         return self._without_one(fit, inv_i, inv_a, t, sig, prior, inflation, len(obs))
                     ok = len(obs) > len(names)  # a point to spare: χ² can judge the model
-                    return Fitted(dict(fit.values), dict(fit.sigmas), fit.covariance, inflation, len(obs), ok,
-                                  dict(fit.sigmas))  # fmt: skip
+                    return Fitted(
+                        dict(fit.values), dict(fit.sigmas), fit.covariance, inflation, len(obs), ok, dict(fit.sigmas)
+                    )
             rows = np.array(
                 [design.sensitivity(names, nominal, a, b, c) for a, b, c in zip(inv_i, inv_a, t, strict=True)]
             )
@@ -156,8 +172,17 @@ class AdaptiveChooser:
         infinite = {k: math.inf for k in names}
         return Fitted({k: nominal[k] for k in names}, infinite, cov, 1.0, len(obs), False, dict(infinite))
 
-    def _without_one(self, fit: Any, inv_i: np.ndarray, inv_a: np.ndarray, t: np.ndarray, sig: np.ndarray,
-                     prior: np.ndarray, inflation: float, n: int) -> Fitted:  # fmt: skip
+    def _without_one(
+        self,
+        fit: Any,
+        inv_i: np.ndarray,
+        inv_a: np.ndarray,
+        t: np.ndarray,
+        sig: np.ndarray,
+        prior: np.ndarray,
+        inflation: float,
+        n: int,
+    ) -> Fitted:
         """The fit, with the σ and covariance it would have without its most influential point.
 
         No parameter counts as pinned by one measurement: the σ compared with the targets, and the
@@ -169,10 +194,12 @@ class AdaptiveChooser:
         rows = np.array([design.sensitivity(names, values, a, b, c) for a, b, c in zip(inv_i, inv_a, t, strict=True)])
         scale = max(inflation, 1.0)
         info = design.information(rows, sig, prior)
-        limits = np.array([
-            (target.limit(values[name]) if (target := self.spec.target_of(name)) is not None else math.inf)
-            for name in names
-        ])  # fmt: skip
+        limits = np.array(
+            [
+                (target.limit(values[name]) if (target := self.spec.target_of(name)) is not None else math.inf)
+                for name in names
+            ]
+        )
         worst, worst_cov = -1.0, None
         for i in range(len(rows)):
             less = info - np.outer(rows[i], rows[i]) / sig[i] ** 2
@@ -194,10 +221,19 @@ class AdaptiveChooser:
 
     def _noise(self, dut: str, mode: str, method: str, fitted: Fitted) -> float:
         """σ(ln Q) expected of a new point: the device's stated σ by this method (median), else the spec's."""
-        mine = [o.q_sigma / o.q for o in self.observations
-                if (o.dut, o.mode) == (dut, mode) and math.isfinite(o.q_sigma / o.q) and o.q_sigma > 0]  # fmt: skip
-        same = [o.q_sigma / o.q for o in self.observations if (o.dut, o.mode) == (dut, mode) and o.method == method
-                and math.isfinite(o.q_sigma / o.q) and o.q_sigma > 0]  # fmt: skip
+        mine = [
+            o.q_sigma / o.q
+            for o in self.observations
+            if (o.dut, o.mode) == (dut, mode) and math.isfinite(o.q_sigma / o.q) and o.q_sigma > 0
+        ]
+        same = [
+            o.q_sigma / o.q
+            for o in self.observations
+            if (o.dut, o.mode) == (dut, mode)
+            and o.method == method
+            and math.isfinite(o.q_sigma / o.q)
+            and o.q_sigma > 0
+        ]
         base = float(np.median(same)) if same else (float(np.median(mine)) if mine else self.spec.q_sigma_relative)
         return base * math.sqrt(max(fitted.inflation, 1.0))
 
@@ -223,8 +259,12 @@ class AdaptiveChooser:
         inv_i, inv_a = self._terms[key]
         t = self.candidates[k][0]
         dt = (t if math.isfinite(t) else REFERENCE_TEMPERATURE_C) - REFERENCE_TEMPERATURE_C
-        total = (inv_i[k] + values.get("air_scale", 1.0) * inv_a[k] + values.get("extra_inverse_q", 0.0)
-                 + values.get("extra_inverse_q_per_k", 0.0) * dt)  # fmt: skip
+        total = (
+            inv_i[k]
+            + values.get("air_scale", 1.0) * inv_a[k]
+            + values.get("extra_inverse_q", 0.0)
+            + values.get("extra_inverse_q_per_k", 0.0) * dt
+        )
         return 1.0 / max(total, 1e-300)
 
     def measurement(self, key: tuple[str, str], k: int, values: dict[str, float]) -> tuple[str, float]:
@@ -237,8 +277,9 @@ class AdaptiveChooser:
         q = 1.0 / (inv_i[k] + inv_a[k])
         last = next((o for o in reversed(self.observations) if (o.dut, o.mode) == key and o.q > 0), None)
         if last is not None:
-            then_i, then_a = loss_terms(self.wiring[key[0]], key[1], np.array([last.temperature_c]),
-                                        np.array([last.pressure_pa]))  # fmt: skip
+            then_i, then_a = loss_terms(
+                self.wiring[key[0]], key[1], np.array([last.temperature_c]), np.array([last.pressure_pa])
+            )
             q = last.q * (then_i[0] + then_a[0]) / (inv_i[k] + inv_a[k])
         estimate = Estimate(float(f0[k]), q)
         method = choose_method(self.protocol.method, estimate, self.protocol.measure, probe)
@@ -277,8 +318,14 @@ class AdaptiveChooser:
         estimate, unmet = {}, {}
         for (dut, mode), f in fits.items():
             name = f"{dut}/{mode}"
-            estimate[name] = {p: {"value": float(f.values[p]), "sigma": float(f.full_sigmas[p]),
-                                  "sigma_without_one": float(f.sigmas[p])} for p in spec.parameters}  # fmt: skip
+            estimate[name] = {
+                p: {
+                    "value": float(f.values[p]),
+                    "sigma": float(f.full_sigmas[p]),
+                    "sigma_without_one": float(f.sigmas[p]),
+                }
+                for p in spec.parameters
+            }
             unmet[(dut, mode)] = []
             for target in spec.targets:
                 limit = target.limit(f.values[target.parameter])
@@ -287,8 +334,13 @@ class AdaptiveChooser:
                 estimate[name][target.parameter].update(target_sigma=float(limit), met=met)
                 if not met:
                     unmet[(dut, mode)].append(target.parameter)
-        base = {"kind": "stop", "spent_s": self.spent_s(), "budget_s": spec.budget_s, "estimate": estimate,
-                "points_stored": len(self.observations)}  # fmt: skip
+        base = {
+            "kind": "stop",
+            "spent_s": self.spent_s(),
+            "budget_s": spec.budget_s,
+            "estimate": estimate,
+            "points_stored": len(self.observations),
+        }
         if not any(unmet.values()):
             return self._stop(base, "every target σ is met")
         n_decided = sum(len(d.get("points", [])) for d in self.decisions)
@@ -308,21 +360,35 @@ class AdaptiveChooser:
         t, p, drive = self.candidates[choice.candidate]
         points = []
         for dut, mode in self._devices():
-            repeat = sum(1 for d in self.decisions for q in d.get("points", [])
-                         if (q["dut"], q["mode"], q["drive_v"]) == (dut, mode, drive)
-                         and _same(q["temperature_c_set"], t) and _same(q["pressure_pa_set"], p))  # fmt: skip
+            repeat = sum(
+                1
+                for d in self.decisions
+                for q in d.get("points", [])
+                if (q["dut"], q["mode"], q["drive_v"]) == (dut, mode, drive)
+                and _same(q["temperature_c_set"], t)
+                and _same(q["pressure_pa_set"], p)
+            )
             points.append(PlannedPoint(first_free + len(points), dut, mode, repeat, t, p, drive, self.protocol.method))
         taught = sorted(choice.per_parameter.items(), key=lambda kv: -kv[1])
-        names = ", ".join(f"{k} (σ −{100 * (1 - math.exp(-v)):.1f} %)" for k, v in taught
-                          if v > 5e-4 and k.rsplit(":", 1)[1] in _flat(unmet, k))  # fmt: skip
+        names = ", ".join(
+            f"{k} (σ −{100 * (1 - math.exp(-v)):.1f} %)"
+            for k, v in taught
+            if v > 5e-4 and k.rsplit(":", 1)[1] in _flat(unmet, k)
+        )
         why = (
             f"{_setpoint_text(t, p, drive)}: {choice.gain:.3g} nats about the parameters above target in "
             f"{choice.cost_s:.0f} s, the best of {len(scores)} candidates ({_plan_text(choice, self.candidates)}); "
             f"informs {names or 'the parameters above target only jointly (none by 0.05 % alone)'}"
         )
-        decision = {**base, "kind": "point", "why": why, "choice": choice.candidate,
-                    "setpoint": {"temperature_c": t, "pressure_pa": p, "drive_v": drive},
-                    "candidates": [s.as_dict() for s in scores], "points": [q.to_dict() for q in points]}  # fmt: skip
+        decision = {
+            **base,
+            "kind": "point",
+            "why": why,
+            "choice": choice.candidate,
+            "setpoint": {"temperature_c": t, "pressure_pa": p, "drive_v": drive},
+            "candidates": [s.as_dict() for s in scores],
+            "points": [q.to_dict() for q in points],
+        }
         self._commit(decision)
         self.queue.extend(points)
 
@@ -349,8 +415,9 @@ class AdaptiveChooser:
                 rows[key][k] = design.sensitivity(names, f.values, inv_i[k], inv_a[k], tc)
                 noise[key][k] = self._noise(*key, method, f)
         here = np.array([self.move_cost_s(t, p) for t, p, _ in self.candidates])
-        between = np.array([[self.move_between_s(a[0], a[1], b[0], b[1]) for b in self.candidates]
-                            for a in self.candidates])  # fmt: skip
+        between = np.array(
+            [[self.move_between_s(a[0], a[1], b[0], b[1]) for b in self.candidates] for a in self.candidates]
+        )
         batches = np.array(design.BATCHES, dtype=float)
         limits = {key: self._limits(fits[key], unmet[key]) for key in keys}
         out = []
@@ -487,7 +554,7 @@ def preview(protocol: Protocol, bench_spec: Any, wiring: dict[str, Wiring], coun
         sigma = chooser._noise(*key, method, f)
         first = point.index == chooser.decisions[-1]["points"][0]["index"]
         cost = chooser.decisions[-1]["candidates"][k]["cost_s"] if first else 0.0
-        chooser.observations.append(Observation(point.index, point.dut, point.mode,
-                                                t, point.pressure_pa_set, q, q * sigma,
-                                                method, cost))  # fmt: skip
+        chooser.observations.append(
+            Observation(point.index, point.dut, point.mode, t, point.pressure_pa_set, q, q * sigma, method, cost)
+        )
     return chooser.decisions

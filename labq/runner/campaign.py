@@ -84,8 +84,15 @@ class Campaign:
         settle = self.protocol.settle
         if self.protocol.settle_strategy == "soak":
             return soak(self.chamber, target_c, settle, self.control)
-        return settle_device(self.chamber, target_c, settle, self.control, self._predict_all,
-                             limits=self.limits, window=self.protocol.temperature_limits_c)  # fmt: skip
+        return settle_device(
+            self.chamber,
+            target_c,
+            settle,
+            self.control,
+            self._predict_all,
+            limits=self.limits,
+            window=self.protocol.temperature_limits_c,
+        )
 
     def _predict_all(self, time_s: float) -> list[float]:
         return [lag.predict_c(time_s) for lag in self.lags.values()]

@@ -46,8 +46,12 @@ def fit_ringdown_chirped(
     still = turn[None, :] if transient is None else np.vstack([turn[None, :], transient * turn[None, :]])
     basis = _basis(v, still, constant=False)
     cands = _start(v, z)
-    sol = varpro.solve(z, basis, min(cands, key=lambda th: varpro.cost_at(z, basis, th)),
-                       bounds=lambda th: bool(-50.0 < th[0] < 5000.0))  # fmt: skip
+    sol = varpro.solve(
+        z,
+        basis,
+        min(cands, key=lambda th: varpro.cost_at(z, basis, th)),
+        bounds=lambda th: bool(-50.0 < th[0] < 5000.0),
+    )
     k, w = float(sol.theta[0]), float(sol.theta[1])
     if not (sol.converged and k > 0):
         raise FitError("the de-chirped envelope does not decay: not a ring-down")
@@ -73,9 +77,24 @@ def fit_ringdown_chirped(
     chi2 = checks.reduced_chi2(s2, sigma_n)
     flags = [POOR_FIT] if checks.poor_fit(chi2, int((2 * v.size - jac.shape[0]) / g)) else []
     return FitResult(
-        method="ringdown", f0_hz=f0, f0_sigma_hz=f0_sigma, q=q, q_sigma=q_sigma, chi2_red=chi2, n=int(v.size),
+        method="ringdown",
+        f0_hz=f0,
+        f0_sigma_hz=f0_sigma,
+        q=q,
+        q_sigma=q_sigma,
+        chi2_red=chi2,
+        n=int(v.size),
         flags=tuple(flags),
-        extra={"tau_s": tau, "detuning_hz": detuning, "demod_hz": float(demod_hz), "amplitude": abs(a),
-               "dechirp_hz_per_s": float(beta_hz_per_s), "start_s": t0, "dropped_s": drop, "record_s": span,
-               "noise_sigma": sigma_n, "noise_correlation": g},
-    )  # fmt: skip
+        extra={
+            "tau_s": tau,
+            "detuning_hz": detuning,
+            "demod_hz": float(demod_hz),
+            "amplitude": abs(a),
+            "dechirp_hz_per_s": float(beta_hz_per_s),
+            "start_s": t0,
+            "dropped_s": drop,
+            "record_s": span,
+            "noise_sigma": sigma_n,
+            "noise_correlation": g,
+        },
+    )

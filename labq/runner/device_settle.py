@@ -84,8 +84,10 @@ def settle_device(
         chamber.set_setpoint_c(target_c)
     if in_band_since is not None and clock.now() - in_band_since >= settle.device_hold_s:
         return []
-    return [f"device temperature not settled: predicted {worst:.3f} °C after {clock.now() - begin:.0f} s "
-            f"(target {target_c:g} °C)"]  # fmt: skip
+    return [
+        f"device temperature not settled: predicted {worst:.3f} °C after {clock.now() - begin:.0f} s "
+        f"(target {target_c:g} °C)"
+    ]
 
 
 def soak(chamber: TemperatureChamber, target_c: float, settle: Settle, control: Control) -> list[str]:

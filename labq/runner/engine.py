@@ -130,8 +130,14 @@ class Runner:
                 summary.failed += record.status == "failed"
                 summary.flagged += record.status == "flagged"
                 self.on_event(
-                    Event("point", done, self._total, record=record, lab_time_s=self.control.clock.now() - start,
-                          link_faults=self.bench.fault_count())
+                    Event(
+                        "point",
+                        done,
+                        self._total,
+                        record=record,
+                        lab_time_s=self.control.clock.now() - start,
+                        link_faults=self.bench.fault_count(),
+                    )
                 )
                 self.control.check()  # a stop that arrived while the point was being stored
                 if self._stop_after_point:
@@ -149,8 +155,18 @@ class Runner:
         return summary
 
     def _status(self, message: str, phase: str) -> None:
-        self.on_event(Event("status", self._done, self._total, message=message, phase=phase, point=self._in_flight,
-                            lab_time_s=self.control.clock.now() - self._start, link_faults=self.bench.fault_count()))
+        self.on_event(
+            Event(
+                "status",
+                self._done,
+                self._total,
+                message=message,
+                phase=phase,
+                point=self._in_flight,
+                lab_time_s=self.control.clock.now() - self._start,
+                link_faults=self.bench.fault_count(),
+            )
+        )
 
     # ---- one point ------------------------------------------------------------------------------------
     def _point(self, point: PlannedPoint) -> PointRecord:

@@ -81,15 +81,24 @@ def measure_ringdown_chirped(
     out = Measurement("ringdown")
     for attempt in range(2):
         s = ringdown_settings(estimate, measure)
-        trace = probe.ringdown(estimate.f0_hz, excite_s=s["excite_s"], record_s=s["record_s"],
-                               time_constant_s=s["time_constant_s"], sample_rate_hz=s["sample_rate_hz"])  # fmt: skip
+        trace = probe.ringdown(
+            estimate.f0_hz,
+            excite_s=s["excite_s"],
+            record_s=s["record_s"],
+            time_constant_s=s["time_constant_s"],
+            sample_rate_hz=s["sample_rate_hz"],
+        )
         beta = chirp_hz_per_s(trace.drive_off_time_s)
         beta = beta if math.isfinite(beta) else 0.0
         try:
             fit = fit_ringdown_chirped(
-                trace.time_s, trace.envelope, trace.demod_hz, beta,
-                time_constant_s=trace.time_constant_s, filter_order=trace.filter_order,
-            )  # fmt: skip
+                trace.time_s,
+                trace.envelope,
+                trace.demod_hz,
+                beta,
+                time_constant_s=trace.time_constant_s,
+                filter_order=trace.filter_order,
+            )
         except FitError as exc:
             out.ringdown, out.fits = trace, []
             out.flags.append(f"ring-down fit failed: {exc}")

@@ -202,8 +202,9 @@ def execute(
                 writer = RunWriter.create(out, _metadata(prepared, bench, note), lock=lock)
             chooser = _chooser(prepared, writer)
             board = StatusBoard(out, len(prepared.plan), len(writer.completed), estimate_lab_time_s(prepared))
-            runner = Runner(bench, prepared.protocol, writer, prepared.wiring, control=control,
-                            on_event=_both(board, on_event))  # fmt: skip
+            runner = Runner(
+                bench, prepared.protocol, writer, prepared.wiring, control=control, on_event=_both(board, on_event)
+            )
             summary = runner.run(prepared.plan, writer.completed, chooser)
             if chooser is not None:
                 summary.adaptive_stop = chooser.stop_reason
@@ -303,10 +304,19 @@ def prepare_resume(
         given = load_bench(bench_path)
         if given.text != meta.bench_text:
             if not use_new_bench:
-                diff = list(difflib.unified_diff(meta.bench_text.splitlines(), given.text.splitlines(),
-                                                 f"{path} (stored bench)", str(bench_path), lineterm=""))  # fmt: skip
-                problem = (f"differs from the bench stored in {path} (shown above): resume without --bench, or "
-                           "give --use-new-bench to go on with this one")  # fmt: skip
+                diff = list(
+                    difflib.unified_diff(
+                        meta.bench_text.splitlines(),
+                        given.text.splitlines(),
+                        f"{path} (stored bench)",
+                        str(bench_path),
+                        lineterm="",
+                    )
+                )
+                problem = (
+                    f"differs from the bench stored in {path} (shown above): resume without --bench, or "
+                    "give --use-new-bench to go on with this one"
+                )
                 raise BenchChanged(str(bench_path), problem, diff)
             spec = given
     if meta.seed is not None:

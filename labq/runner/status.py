@@ -59,11 +59,23 @@ class StatusBoard:
         self.path = status_path(run_file)
         self._recent: deque[dict[str, Any]] = deque(maxlen=RECENT)
         self._doc: dict[str, Any] = {
-            "format": FORMAT, "version": 1, "state": "running", "phase": "", "message": "starting",
-            "point": None, "done": done, "total": total, "lab_time_s": 0.0,
-            "estimate_lab_time_s": _finite(estimate_lab_time_s), "link_faults": 0, "pid": os.getpid(),
-            "host": socket.gethostname(), "started_utc": utc_now(), "updated_utc": "", "recent": [],
-        }  # fmt: skip
+            "format": FORMAT,
+            "version": 1,
+            "state": "running",
+            "phase": "",
+            "message": "starting",
+            "point": None,
+            "done": done,
+            "total": total,
+            "lab_time_s": 0.0,
+            "estimate_lab_time_s": _finite(estimate_lab_time_s),
+            "link_faults": 0,
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "started_utc": utc_now(),
+            "updated_utc": "",
+            "recent": [],
+        }
         self._write()
 
     def __call__(self, event: Event) -> None:
@@ -75,11 +87,19 @@ class StatusBoard:
             self._note("stored", doc["message"])
         else:
             p = event.point
-            point = None if p is None else {
-                "index": p.index, "dut": p.dut, "mode": p.mode, "repeat": p.repeat,
-                "temperature_c_set": _finite(p.temperature_c_set), "pressure_pa_set": _finite(p.pressure_pa_set),
-                "method": p.method,
-            }  # fmt: skip
+            point = (
+                None
+                if p is None
+                else {
+                    "index": p.index,
+                    "dut": p.dut,
+                    "mode": p.mode,
+                    "repeat": p.repeat,
+                    "temperature_c_set": _finite(p.temperature_c_set),
+                    "pressure_pa_set": _finite(p.pressure_pa_set),
+                    "method": p.method,
+                }
+            )
             doc.update(phase=event.phase, message=event.message, point=point)
             self._note(event.phase, event.message)
         self._write()
@@ -91,8 +111,9 @@ class StatusBoard:
         self._write()
 
     def _note(self, phase: str, message: str) -> None:
-        self._recent.append({"utc": utc_now(), "lab_time_s": self._doc["lab_time_s"], "phase": phase,
-                             "message": message})  # fmt: skip
+        self._recent.append(
+            {"utc": utc_now(), "lab_time_s": self._doc["lab_time_s"], "phase": phase, "message": message}
+        )
 
     def _write(self) -> None:
         self._doc["updated_utc"] = utc_now()

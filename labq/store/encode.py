@@ -79,8 +79,18 @@ def fit_rows(p: PointRecord, fit_texts: list[bytes], text_at: int) -> np.ndarray
     """The point's `/fits` rows; their texts follow one another from `text_at` in `/text`."""
     rows = np.zeros(len(p.fits), dtype=S.FIT_DTYPE)
     for i, (fit, ft) in enumerate(zip(p.fits, fit_texts, strict=True)):
-        rows[i] = (p.index, fit.method.encode(), fit.f0_hz, fit.f0_sigma_hz, fit.q, fit.q_sigma,
-                   fit.chi2_red, fit.n, text_at, len(ft))
+        rows[i] = (
+            p.index,
+            fit.method.encode(),
+            fit.f0_hz,
+            fit.f0_sigma_hz,
+            fit.q,
+            fit.q_sigma,
+            fit.chi2_red,
+            fit.n,
+            text_at,
+            len(ft),
+        )
         text_at += len(ft)
     return rows
 
@@ -102,24 +112,44 @@ def point_row(
     fit, rd = p.primary_fit, p.ringdown
     row = np.zeros((), dtype=dtype)
     values: dict[str, Any] = {
-        "index": p.index, "device": p.device, "mode": p.mode, "repeat": p.repeat,
-        "temperature_c_set": p.temperature_c_set, "pressure_pa_set": p.pressure_pa_set,
-        "package": p.package, "temperature_c": p.temperature_c,
-        "device_temperature_c": p.device_temperature_c, "pressure_pa": p.pressure_pa,
-        "gauge_status": p.gauge_status, "time_start_s": p.time_start_s, "time_end_s": p.time_end_s,
-        "drive_v": p.drive_v, "started_utc": p.started_utc, "stored_utc": stored_utc,
-        "method": p.method, "status": p.status,
-        "f0_hz": fit.f0_hz if fit else math.nan, "f0_sigma_hz": fit.f0_sigma_hz if fit else math.nan,
-        "q": fit.q if fit else math.nan, "q_sigma": fit.q_sigma if fit else math.nan,
+        "index": p.index,
+        "device": p.device,
+        "mode": p.mode,
+        "repeat": p.repeat,
+        "temperature_c_set": p.temperature_c_set,
+        "pressure_pa_set": p.pressure_pa_set,
+        "package": p.package,
+        "temperature_c": p.temperature_c,
+        "device_temperature_c": p.device_temperature_c,
+        "pressure_pa": p.pressure_pa,
+        "gauge_status": p.gauge_status,
+        "time_start_s": p.time_start_s,
+        "time_end_s": p.time_end_s,
+        "drive_v": p.drive_v,
+        "started_utc": p.started_utc,
+        "stored_utc": stored_utc,
+        "method": p.method,
+        "status": p.status,
+        "f0_hz": fit.f0_hz if fit else math.nan,
+        "f0_sigma_hz": fit.f0_sigma_hz if fit else math.nan,
+        "q": fit.q if fit else math.nan,
+        "q_sigma": fit.q_sigma if fit else math.nan,
         "chi2_red": fit.chi2_red if fit else math.nan,
-        "fr_offset": at["fr"], "fr_length": lengths["fr"], "rd_offset": at["rd"], "rd_length": lengths["rd"],
+        "fr_offset": at["fr"],
+        "fr_length": lengths["fr"],
+        "rd_offset": at["rd"],
+        "rd_length": lengths["rd"],
         "rd_demod_hz": rd.demod_hz if rd else math.nan,
         "rd_time_constant_s": _nan_if_none(rd.time_constant_s) if rd else math.nan,
         "rd_filter_order": (-1 if rd.filter_order is None else rd.filter_order) if rd else -1,
         "rd_drive_off_time_s": rd.drive_off_time_s if rd else math.nan,
-        "fit_offset": at["fits"], "fit_count": len(p.fits),
-        "truth_offset": at["truth"], "truth_count": -1 if p.truth is None else len(p.truth),
-        "text_offset": at["text"], "text_length": lengths["text"], "crc32": crc,
+        "fit_offset": at["fits"],
+        "fit_count": len(p.fits),
+        "truth_offset": at["truth"],
+        "truth_count": -1 if p.truth is None else len(p.truth),
+        "text_offset": at["text"],
+        "text_length": lengths["text"],
+        "crc32": crc,
     }
     for name, value in values.items():
         row[name] = value.encode() if isinstance(value, str) else value

@@ -66,8 +66,12 @@ def export_csv(run: Run, directory: str | Path, *, skip: frozenset[int] = frozen
             cols = np.column_stack([rd.time_s, rd.envelope.real, rd.envelope.imag])
             written.append(_array_csv(cols, "time_s,envelope_re,envelope_im", path))
             entry["ringdown"] = {
-                "file": path.name, "demod_hz": rd.demod_hz, "time_constant_s": rd.time_constant_s,
-                "filter_order": rd.filter_order, "drive_off_time_s": rd.drive_off_time_s, "settings": rd.settings,
+                "file": path.name,
+                "demod_hz": rd.demod_hz,
+                "time_constant_s": rd.time_constant_s,
+                "filter_order": rd.filter_order,
+                "drive_off_time_s": rd.drive_off_time_s,
+                "settings": rd.settings,
             }
         if entry:
             settings[str(int(index))] = entry
@@ -144,9 +148,21 @@ def run_summary(run: Run, *, verify: bool = False) -> dict[str, Any]:
             "damaged": damaged,  # left out of the points (summary) or shown as damaged (traces)
         },
     }
-    keys = ("index", "device", "mode", "temperature_c_set", "temperature_c", "device_temperature_c", "pressure_pa",
-            "package",
-            "method", "f0_hz", "q", "q_sigma", "status")
+    keys = (
+        "index",
+        "device",
+        "mode",
+        "temperature_c_set",
+        "temperature_c",
+        "device_temperature_c",
+        "pressure_pa",
+        "package",
+        "method",
+        "f0_hz",
+        "q",
+        "q_sigma",
+        "status",
+    )
     points = [{k: _json_value(rec[k]) for k in keys} for rec in pts.to_dict("records")]
     return {"run": head, "points": points}
 

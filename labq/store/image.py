@@ -76,8 +76,13 @@ def build(f: h5py.File, m: RunMetadata) -> None:
         if store.dtype.names is None:  # traces and text: growth only reserves space, no fill is written
             dcpl.set_fill_time(h5py.h5d.FILL_TIME_NEVER)
         ds = f.create_dataset(
-            store.path, shape=(store.chunk,), maxshape=(None,), chunks=(store.chunk,), dtype=store.dtype,
-            fillvalue=store.fill, dcpl=dcpl,
+            store.path,
+            shape=(store.chunk,),
+            maxshape=(None,),
+            chunks=(store.chunk,),
+            dtype=store.dtype,
+            fillvalue=store.fill,
+            dcpl=dcpl,
         )
         ds.attrs["description"] = store.description
 

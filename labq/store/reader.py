@@ -41,11 +41,35 @@ if TYPE_CHECKING:
 
 # The points table's columns as `Run.points` gives them (layout columns are left out).
 POINT_COLUMNS = (
-    "index", "device", "mode", "repeat", "temperature_c_set", "pressure_pa_set", "package",
-    "temperature_c", "device_temperature_c", "pressure_pa", "gauge_status", "time_start_s",
-    "time_end_s", "drive_v", "started_utc", "stored_utc", "method", "status", "reasons", "error",
-    "f0_hz", "f0_sigma_hz", "q", "q_sigma", "chi2_red", "n_fits", "has_frequency_response",
-    "has_ringdown", "has_truth",
+    "index",
+    "device",
+    "mode",
+    "repeat",
+    "temperature_c_set",
+    "pressure_pa_set",
+    "package",
+    "temperature_c",
+    "device_temperature_c",
+    "pressure_pa",
+    "gauge_status",
+    "time_start_s",
+    "time_end_s",
+    "drive_v",
+    "started_utc",
+    "stored_utc",
+    "method",
+    "status",
+    "reasons",
+    "error",
+    "f0_hz",
+    "f0_sigma_hz",
+    "q",
+    "q_sigma",
+    "chi2_red",
+    "n_fits",
+    "has_frequency_response",
+    "has_ringdown",
+    "has_truth",
 )
 
 
@@ -105,8 +129,9 @@ class Run:
     def without(self, indices: list[int]) -> Run:
         """This run with the points `indices` left out (a follower's points that are not yet proven)."""
         keep = ~np.isin(self._rows["index"], indices)
-        run = Run(self.path, self.metadata, self._rows[keep], self._fit_rows, self._truth_rows, self._session_rows,
-                  self._text)  # fmt: skip
+        run = Run(
+            self.path, self.metadata, self._rows[keep], self._fit_rows, self._truth_rows, self._session_rows, self._text
+        )
         run.damaged, run.summaries_checked, run.missing_bytes = self.damaged, self.summaries_checked, self.missing_bytes
         return run
 
@@ -132,8 +157,9 @@ class Run:
             data: dict[str, Any] = {}
             for name in POINT_COLUMNS:
                 if name in ("reasons", "error"):
-                    data[name] = [tuple(d.get("reasons", ())) if name == "reasons" else d.get("error", "")
-                                  for d in self._docs]
+                    data[name] = [
+                        tuple(d.get("reasons", ())) if name == "reasons" else d.get("error", "") for d in self._docs
+                    ]
                 elif name == "n_fits":
                     data[name] = r["fit_count"].astype(int)
                 elif name == "has_frequency_response":
@@ -310,9 +336,23 @@ class _Damaged(ValueError):
 # The stored row fields that are `FitResult` and `PointRecord` fields of the same name.
 _FIT_FIELDS = ("method", "f0_hz", "f0_sigma_hz", "q", "q_sigma", "chi2_red", "n")
 _POINT_FIELDS = (
-    "index", "device", "mode", "repeat", "temperature_c_set", "pressure_pa_set", "package", "temperature_c",
-    "device_temperature_c", "pressure_pa", "gauge_status", "time_start_s", "time_end_s", "drive_v",
-    "started_utc", "method", "status",
+    "index",
+    "device",
+    "mode",
+    "repeat",
+    "temperature_c_set",
+    "pressure_pa_set",
+    "package",
+    "temperature_c",
+    "device_temperature_c",
+    "pressure_pa",
+    "gauge_status",
+    "time_start_s",
+    "time_end_s",
+    "drive_v",
+    "started_utc",
+    "method",
+    "status",
 )
 
 

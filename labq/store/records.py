@@ -111,4 +111,3 @@ class PointTraces:
 
     frequency_response: FrequencyResponse | None
     ringdown: Ringdown | None
-

@@ -214,6 +214,7 @@ def check_format(f: h5py.File, where: str) -> None:
 def referenced(f: h5py.File, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, bytes]:
     """The `/fits` and `/simulation_truth` rows and the `/text` bytes that `rows` point into, as far as
     the datasets reach (a damaged row may point anywhere: `labq.store.integrity` judges it)."""
+
     def end(ends: np.ndarray, name: str) -> int:
         return int(min(max(int(np.max(ends, initial=0)), 0), f[name].shape[0]))
 
@@ -296,8 +297,11 @@ def load_metadata(f: h5py.File, where: str) -> RunMetadata:
     )
     stored = run.attrs.get("metadata_crc32")  # schema 1 files have none
     if stored is not None and int(stored) != metadata_checksum(meta):
-        raise DataFileError(where, "damaged: its metadata (protocol, bench, device texts, plan) does not match its "
-                            "checksum, so what was run is not known")  # fmt: skip
+        raise DataFileError(
+            where,
+            "damaged: its metadata (protocol, bench, device texts, plan) does not match its "
+            "checksum, so what was run is not known",
+        )
     return meta
 
 

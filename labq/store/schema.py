@@ -117,9 +117,7 @@ SESSION_DTYPE = np.dtype(
 )
 
 # Fixed-length text columns and their byte limits (UTF-8), checked before anything is written.
-TEXT_LIMITS = {
-    name: POINT_DTYPE[name].itemsize for name in POINT_DTYPE.names if POINT_DTYPE[name].kind == "S"
-}
+TEXT_LIMITS = {name: POINT_DTYPE[name].itemsize for name in POINT_DTYPE.names if POINT_DTYPE[name].kind == "S"}
 
 
 @dataclass(frozen=True)

@@ -130,8 +130,10 @@ class RunWriter:
         if not path.is_file():
             raise DataFileError(str(path), "not a file")
         if not os.access(path, os.W_OK) or not path.stat().st_mode & 0o222:
-            raise DataFileError(str(path), "read-only: resuming writes to it, so nothing was done (make it "
-                                "writable to resume it, e.g. chmod u+w)")  # fmt: skip
+            raise DataFileError(
+                str(path),
+                "read-only: resuming writes to it, so nothing was done (make it writable to resume it, e.g. chmod u+w)",
+            )
         own = lock is None
         lock = lock or lock_run_file(path)
         try:
@@ -208,9 +210,12 @@ class RunWriter:
         free = image.free_bytes(self.path.parent)
         if free < needed:
             self.close()
-            raise DataFileError(str(self.path), f"writing point {point.index} failed: No space left on device "
-                                f"({free} bytes free, the point needs about {needed}); every point before it "
-                                "is stored: free some space and resume")  # fmt: skip
+            raise DataFileError(
+                str(self.path),
+                f"writing point {point.index} failed: No space left on device "
+                f"({free} bytes free, the point needs about {needed}); every point before it "
+                "is stored: free some space and resume",
+            )
         try:
             self._write(point, encoded, _stored_utc or utc_now())
         except (OSError, RuntimeError, ValueError) as exc:

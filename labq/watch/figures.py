@@ -77,7 +77,8 @@ class RunModels:
 
 
 def sweep_axis(plan: list[dict[str, Any]]) -> str:
-    """"pressure" when the plan sets more than one pressure (and fewer temperatures), else "temperature"."""
+    """ "pressure" when the plan sets more than one pressure (and fewer temperatures), else "temperature"."""
+
     def distinct(key: str) -> int:
         return len({p.get(key) for p in plan if _finite(p.get(key))})
 
@@ -114,8 +115,16 @@ def conditions_svg(run: Run) -> bytes:
         if (gas > 0).any():
             bottom.plot(hours, gas, "^--", color="C2", ms=3, lw=1, label="package gas (simulation truth)")
             _log_if_wide(bottom, gas)
-        bottom.text(0.99, 0.04, "no gauge reading: sealed packages keep their own gas", ha="right",
-                    va="bottom", fontsize=7, color="0.4", transform=bottom.transAxes)  # fmt: skip
+        bottom.text(
+            0.99,
+            0.04,
+            "no gauge reading: sealed packages keep their own gas",
+            ha="right",
+            va="bottom",
+            fontsize=7,
+            color="0.4",
+            transform=bottom.transAxes,
+        )
     bottom.set_ylabel("pressure (Pa)")
     bottom.set_xlabel("lab time into the run (h)")
     for ax in (top, bottom):
@@ -152,9 +161,18 @@ def q_svg(run: Run, models: RunModels) -> bytes:
         for status, (marker, fill) in STATUS_STYLE.items():
             got = rows[(rows["status"] == status) & (rows["q"] > 0)]
             if len(got):
-                ax.errorbar(_measured_x(axis, got), got["q"], yerr=np.nan_to_num(got["q_sigma"].to_numpy(float)),
-                            fmt=marker, fillstyle=fill, color=color, ms=5, capsize=2, ls="none",
-                            label=f"{dut}/{mode} ({status})")  # fmt: skip
+                ax.errorbar(
+                    _measured_x(axis, got),
+                    got["q"],
+                    yerr=np.nan_to_num(got["q_sigma"].to_numpy(float)),
+                    fmt=marker,
+                    fillstyle=fill,
+                    color=color,
+                    ms=5,
+                    capsize=2,
+                    ls="none",
+                    label=f"{dut}/{mode} ({status})",
+                )
     for (x, (t, p), model, mode, duts), style in zip(curves.values(), ("-", "--", ":", "-."), strict=False):
         q = np.broadcast_to(np.asarray(budget(model.device, mode, t, p, model.package).q["total"]), x.shape)
         ax.plot(x, q, color="0.2", lw=1.2, ls=style, label=f"model {model.device.name}/{mode}: {', '.join(duts)}")
@@ -201,15 +219,23 @@ def _measured_x(axis: str, rows: pd.DataFrame) -> np.ndarray:
     """Measured temperature or pressure, the setpoint where the measurement is missing."""
     name = "pressure_pa" if axis == "pressure" else "temperature_c"
     measured = rows[name].to_numpy(dtype=float)
-    return np.where(np.isfinite(measured) & ((measured > 0) | (axis != "pressure")), measured,
-                    rows[name + "_set"].to_numpy(dtype=float))  # fmt: skip
+    return np.where(
+        np.isfinite(measured) & ((measured > 0) | (axis != "pressure")),
+        measured,
+        rows[name + "_set"].to_numpy(dtype=float),
+    )
 
 
 def _truth(run: Run, quantity: str, pts: pd.DataFrame) -> np.ndarray:
     """A simulation-truth quantity per stored point (NaN where none: a real bench)."""
     table = run.truth_table
-    values = dict(zip(table["point_index"][table["quantity"] == quantity],
-                      table["value"][table["quantity"] == quantity], strict=True))  # fmt: skip
+    values = dict(
+        zip(
+            table["point_index"][table["quantity"] == quantity],
+            table["value"][table["quantity"] == quantity],
+            strict=True,
+        )
+    )
     return np.array([values.get(int(i), math.nan) for i in pts["index"]], dtype=float)
 
 

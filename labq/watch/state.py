@@ -24,8 +24,23 @@ if TYPE_CHECKING:
     from labq.store import RunMetadata
     from labq.store.follow import Snapshot
 
-POINT_KEYS = ("index", "device", "mode", "repeat", "temperature_c_set", "pressure_pa_set", "temperature_c",
-              "pressure_pa", "method", "f0_hz", "q", "q_sigma", "status", "reasons", "error")  # fmt: skip
+POINT_KEYS = (
+    "index",
+    "device",
+    "mode",
+    "repeat",
+    "temperature_c_set",
+    "pressure_pa_set",
+    "temperature_c",
+    "pressure_pa",
+    "method",
+    "f0_hz",
+    "q",
+    "q_sigma",
+    "status",
+    "reasons",
+    "error",
+)
 RETRIED = "instrument fault"  # the runner's reason on a point whose link faults were retried
 
 
@@ -74,36 +89,54 @@ def page_state(about: dict[str, Any], snapshot: Snapshot, status: dict[str, Any]
     in_flight = None
     if state == "running" and status is not None and status.get("point"):
         in_flight = {**status["point"], "phase": status.get("phase", ""), "message": status.get("message", "")}
-    rows = [{**{k: _plain(rec[k]) for k in POINT_KEYS}, "lab_hours": float(h)}
-            for rec, h in zip(pts.to_dict("records"), hours, strict=True)]  # fmt: skip
+    rows = [
+        {**{k: _plain(rec[k]) for k in POINT_KEYS}, "lab_hours": float(h)}
+        for rec, h in zip(pts.to_dict("records"), hours, strict=True)
+    ]
     done = set(pts["index"].astype(int))
     for p in plan:
         if int(p.get("index", -1)) not in done:
             flying = in_flight is not None and in_flight.get("index") == p.get("index")
-            rows.append({
-                "index": p.get("index"), "device": p.get("dut"), "mode": p.get("mode"), "repeat": p.get("repeat"),
-                "temperature_c_set": _plain(p.get("temperature_c_set")),
-                "pressure_pa_set": _plain(p.get("pressure_pa_set")), "method": p.get("method"),
-                "status": "in flight" if flying else "planned", "reasons": [], "error": "",
-            })  # fmt: skip
-    return _plain({
-        "updated_utc": utc_now(),
-        "version": snapshot.version,
-        "state": state,
-        "state_detail": detail,
-        "progress": {
-            "stored": stored, "planned": planned, **counts,
-            "lab_time_s": lab_time_s,
-            "lab_eta_s": _eta_s(lab_time_s, stored, planned, status),
-            "faults_retried_live": status.get("link_faults") if state == "running" and status else None,
-        },
-        "in_flight": in_flight,
-        "recent": status.get("recent", []) if status else [],
-        "points": rows,
-        "faults": _faults(pts, snapshot, state, detail),
-        "reader": {"torn_reads": snapshot.torn_reads, "failed_polls": snapshot.failed_polls,
-                   "error": snapshot.error, "damaged": list(snapshot.damaged)},
-    })  # fmt: skip
+            rows.append(
+                {
+                    "index": p.get("index"),
+                    "device": p.get("dut"),
+                    "mode": p.get("mode"),
+                    "repeat": p.get("repeat"),
+                    "temperature_c_set": _plain(p.get("temperature_c_set")),
+                    "pressure_pa_set": _plain(p.get("pressure_pa_set")),
+                    "method": p.get("method"),
+                    "status": "in flight" if flying else "planned",
+                    "reasons": [],
+                    "error": "",
+                }
+            )
+    return _plain(
+        {
+            "updated_utc": utc_now(),
+            "version": snapshot.version,
+            "state": state,
+            "state_detail": detail,
+            "progress": {
+                "stored": stored,
+                "planned": planned,
+                **counts,
+                "lab_time_s": lab_time_s,
+                "lab_eta_s": _eta_s(lab_time_s, stored, planned, status),
+                "faults_retried_live": status.get("link_faults") if state == "running" and status else None,
+            },
+            "in_flight": in_flight,
+            "recent": status.get("recent", []) if status else [],
+            "points": rows,
+            "faults": _faults(pts, snapshot, state, detail),
+            "reader": {
+                "torn_reads": snapshot.torn_reads,
+                "failed_polls": snapshot.failed_polls,
+                "error": snapshot.error,
+                "damaged": list(snapshot.damaged),
+            },
+        }
+    )
 
 
 def run_state(status: dict[str, Any] | None, stored: int, planned: int, path: str) -> tuple[str, str]:

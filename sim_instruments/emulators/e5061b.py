@@ -41,8 +41,22 @@ MAX_SWEEP_S = 1e5
 # The S-parameters, the receivers A, B, R1 (absolute), and the gain-phase port's T, R, T/R (option 005).
 PARAMETERS = ("S11", "S21", "S12", "S22", "A", "B", "R1", "T", "R", "TR")
 # `:DISPlay:SPLit` and `:DISPlay:WINDow#:SPLit` layouts (the ENA's allocation codes, as PyMeasure lists them).
-LAYOUTS = ("D1", "D12", "D1_2", "D112", "D1_1_2", "D123", "D1_2_3", "D12_33", "D11_23", "D13_23", "D12_13",
-           "D1234", "D1_2_3_4", "D12_34")  # fmt: skip
+LAYOUTS = (
+    "D1",
+    "D12",
+    "D1_2",
+    "D112",
+    "D1_1_2",
+    "D123",
+    "D1_2_3",
+    "D12_33",
+    "D11_23",
+    "D13_23",
+    "D12_13",
+    "D1234",
+    "D1_2_3_4",
+    "D12_34",
+)
 FREQUENCY_UNITS = {"GHZ": 1e9, "MHZ": 1e6, "KHZ": 1e3, "HZ": 1.0}
 SWEEP_TYPES = mnemonics("LINear", "LOGarithmic")  # segment, power and bias sweeps are not emulated
 TRIGGER_SOURCES = mnemonics("INTernal", "EXTernal", "MANual", "BUS")
@@ -136,7 +150,7 @@ class E5061BEmulator(ScpiEmulator):
             ("DISPlay:WINDow#:ACTivate", lambda u: None),
             ("DISPlay:ENABle[?]", lambda u: "1" if u.query else None),
             ("DISPlay:UPDate[:IMMediate]", lambda u: None),
-        ]  # fmt: skip
+        ]
 
     # -- helpers of the handlers ---------------------------------------------------------------------
     def _channel(self, unit: Unit) -> Channel:
@@ -196,9 +210,12 @@ class E5061BEmulator(ScpiEmulator):
     def _frequency(self, which: str) -> Handler:
         lo, hi = MIN_FREQUENCY_HZ, MAX_FREQUENCY_HZ
         preset = Channel()
-        bounds = {"start": Bounds(lo, hi, preset.start_hz), "stop": Bounds(lo, hi, preset.stop_hz),
-                  "center": Bounds(lo, hi, (preset.start_hz + preset.stop_hz) / 2),
-                  "span": Bounds(0.0, hi - lo, preset.stop_hz - preset.start_hz)}[which]  # fmt: skip
+        bounds = {
+            "start": Bounds(lo, hi, preset.start_hz),
+            "stop": Bounds(lo, hi, preset.stop_hz),
+            "center": Bounds(lo, hi, (preset.start_hz + preset.stop_hz) / 2),
+            "span": Bounds(0.0, hi - lo, preset.stop_hz - preset.start_hz),
+        }[which]
 
         def handler(unit: Unit) -> str | None:
             ch = self._channel(unit)
@@ -371,8 +388,9 @@ def _ifbw_step(argument: str) -> float:
 
 
 def _power_dbm(argument: str) -> float:
-    return _clamp(number(argument, {"DBM": 1.0}, Bounds(MIN_POWER_DBM, MAX_POWER_DBM, 0.0)), MIN_POWER_DBM,
-                  MAX_POWER_DBM)  # fmt: skip
+    return _clamp(
+        number(argument, {"DBM": 1.0}, Bounds(MIN_POWER_DBM, MAX_POWER_DBM, 0.0)), MIN_POWER_DBM, MAX_POWER_DBM
+    )
 
 
 POWER = (_power_dbm, nr3)  # a source level: parsed in dBm and clamped, shown as NR3

@@ -14,8 +14,25 @@ import struct
 import numpy as np
 
 # Display formats (`:CALC:FORM`), as the manual lists them.
-FORMATS = ("MLOG", "PHAS", "GDEL", "SLIN", "SLOG", "SCOM", "SMIT", "SADM", "PLIN", "PLOG", "POL", "MLIN",
-           "SWR", "REAL", "IMAG", "UPH", "PPH")  # fmt: skip
+FORMATS = (
+    "MLOG",
+    "PHAS",
+    "GDEL",
+    "SLIN",
+    "SLOG",
+    "SCOM",
+    "SMIT",
+    "SADM",
+    "PLIN",
+    "PLOG",
+    "POL",
+    "MLIN",
+    "SWR",
+    "REAL",
+    "IMAG",
+    "UPH",
+    "PPH",
+)
 
 
 def nr3(x: float) -> str:

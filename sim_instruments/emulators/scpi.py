@@ -75,6 +75,8 @@ class _Wait(Exception):
     def __init__(self, until_s: float) -> None:
         super().__init__(until_s)
         self.until_s = until_s
+
+
 _NODE = re.compile(r"\[:([A-Za-z*]+#?)\]|:?([A-Za-z*]+#?)")
 _TOKEN = re.compile(r"^([A-Z*]+)(\d*)$")
 _FORMS = {"?": (True, False), "[?]": (True, True), "": (False, True)}  # (query allowed, command allowed)

@@ -85,8 +85,7 @@ class SettingStore:
     def __init__(self, table: dict[str, Setting], gauges: list[str]) -> None:
         self.table, self.gauges = table, gauges
         self.values = {
-            name: [s.default(g) for g in gauges] if s.per_gauge else [s.default(gauges[0])]
-            for name, s in table.items()
+            name: [s.default(g) for g in gauges] if s.per_gauge else [s.default(gauges[0])] for name, s in table.items()
         }
 
     def handle(self, name: str, args: list[str]) -> Callable[[], str]:

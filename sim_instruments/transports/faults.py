@@ -49,8 +49,7 @@ class FaultSpec:
 
 
 TRANSPORT_FAULT_KEYS: tuple[str, ...] = tuple(f.name for f in fields(FaultSpec))
-_PROBABILITIES = ("timeout_probability", "drop_byte_probability", "corrupt_byte_probability",
-                  "disconnect_probability")
+_PROBABILITIES = ("timeout_probability", "drop_byte_probability", "corrupt_byte_probability", "disconnect_probability")
 
 
 def parse_faults(table: Any) -> tuple[FaultSpec, dict[str, Any]]:

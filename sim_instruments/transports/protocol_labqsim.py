@@ -36,7 +36,7 @@ class Serial(SerialBase):
         url = str(self._port)
         if not url.lower().startswith(SCHEME):
             raise SerialException(f"expected a {SCHEME}NAME URL, not {url!r}")
-        name = url[len(SCHEME):].split("?", 1)[0].strip("/")
+        name = url[len(SCHEME) :].split("?", 1)[0].strip("/")
         endpoint = registry.serial_endpoint(name)
         if endpoint is None:
             raise SerialException(f"no simulated instrument registered as {url!r}")

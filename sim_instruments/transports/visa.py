@@ -87,7 +87,10 @@ class LabqVisaLibrary(highlevel.VisaLibraryBase):
         return tuple(rname.filter(registry.visa_resources(), query))
 
     def open(
-        self, session: int, resource_name: str, access_mode: Any = constants.AccessModes.no_lock,
+        self,
+        session: int,
+        resource_name: str,
+        access_mode: Any = constants.AccessModes.no_lock,
         open_timeout: int = 0,
     ) -> tuple[int, StatusCode]:
         try:

@@ -180,8 +180,9 @@ class FormDeviations:
                     raise InputError(source, f"must be a number, not {v!r}", field=f"hidden.{key}")
                 signed = key in ("duffing_ppm_per_um2", "gas_density_per_k")
                 if (key == "gas_shape_gap_factor" and v <= 0) or (not signed and v < 0):
-                    raise InputError(source, f"must be {'> 0' if key == 'gas_shape_gap_factor' else '>= 0'}",
-                                     field=f"hidden.{key}")  # fmt: skip
+                    raise InputError(
+                        source, f"must be {'> 0' if key == 'gas_shape_gap_factor' else '>= 0'}", field=f"hidden.{key}"
+                    )
                 if abs(v) > MAXIMA[key]:
                     raise InputError(source, f"must be at most {MAXIMA[key]:g} in size", field=f"hidden.{key}")
                 out[key] = float(v)

@@ -211,8 +211,10 @@ class SimDut:
         Central differences (±0.5 K, ±10 %), re-evaluated past a 1 K or 20 % change."""
         p_gas = 0.0 if self.package == "sealed" else chamber_pressure_pa
         at = self._sens
-        if at is None or abs(temperature_c - at[0]) > SENSITIVITY_STEP_K or (
-            abs(p_gas - at[1]) > SENSITIVITY_PRESSURE_STEP * max(at[1], 1e-12)
+        if (
+            at is None
+            or abs(temperature_c - at[0]) > SENSITIVITY_STEP_K
+            or (abs(p_gas - at[1]) > SENSITIVITY_PRESSURE_STEP * max(at[1], 1e-12))
         ):
             f0_lw = lnq_t = lnq_p = 0.0
             t, p = temperature_c, chamber_pressure_pa

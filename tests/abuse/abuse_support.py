@@ -34,9 +34,13 @@ def labq(
 ) -> tuple[int, str, str]:
     """`labq ARGS` in a fresh process: (exit status, stdout, stderr)."""
     proc = subprocess.run(
-        [sys.executable, "-m", "labq", *map(str, args)], cwd=cwd, capture_output=True, text=True,
-        env={**os.environ, **(env or {})}, timeout=timeout,
-    )  # fmt: skip
+        [sys.executable, "-m", "labq", *map(str, args)],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        env={**os.environ, **(env or {})},
+        timeout=timeout,
+    )
     return proc.returncode, proc.stdout, proc.stderr
 
 

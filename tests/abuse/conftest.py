@@ -36,8 +36,9 @@ def pristine_run(tmp_path_factory: pytest.TempPathFactory, tiny_protocol: Path) 
     from labq.runner import execute, prepare
 
     out = tmp_path_factory.mktemp("pristine") / "run.h5"
-    summary = execute(prepare(load_protocol(tiny_protocol), REPO / "data/benches/sim.toml", seed=5), out,
-                      handle_signals=False)  # fmt: skip
+    summary = execute(
+        prepare(load_protocol(tiny_protocol), REPO / "data/benches/sim.toml", seed=5), out, handle_signals=False
+    )
     assert summary.completed == 2 and not summary.stopped
     return out
 

@@ -60,6 +60,7 @@ def _install(phase: str, signum: int, raising: set[str], bench: list[Bench], sen
         bench.append(opened)
         for name, driver in opened.instruments.items():
             if name in raising:
+
                 def broken(name: str = name) -> None:
                     raise RuntimeError(f"simulated driver bug in {name}'s safe state")
 
@@ -114,8 +115,12 @@ def run() -> None:
         raise
     finally:
         returned = time.monotonic()
-        state = {"code": code, "instruments": _state(bench), "signal_sent": bool(sent),
-                 "seconds_to_stop": returned - sent[0] if sent else None}  # fmt: skip
+        state = {
+            "code": code,
+            "instruments": _state(bench),
+            "signal_sent": bool(sent),
+            "seconds_to_stop": returned - sent[0] if sent else None,
+        }
         Path(state_path).write_text(json.dumps(state))
     sys.exit(code if isinstance(code, int) else 1)
 

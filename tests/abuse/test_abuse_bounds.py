@@ -104,8 +104,11 @@ def test_every_bench_number_is_bounded(tmp_path, line, table, field):
     start = text.index(table + " ") if table + " " in text else text.index(table + "\n")
     end = text.find("\n[", start + 1)
     section = text[start:end]
-    edited = re.sub(rf"^{key} = .*$", line, section, flags=re.M) if re.search(rf"^{key} = ", section, re.M) else (
-        section.replace("\n", f"\n{line}\n", 1))  # fmt: skip
+    edited = (
+        re.sub(rf"^{key} = .*$", line, section, flags=re.M)
+        if re.search(rf"^{key} = ", section, re.M)
+        else (section.replace("\n", f"\n{line}\n", 1))
+    )
     bench = tmp_path / "bench.toml"
     bench.write_text(text[:start] + edited + text[end:])
     tomllib.loads(bench.read_text())  # still valid TOML: the value, not the syntax, is refused
@@ -189,8 +192,14 @@ def test_fit_csv_numbers_are_bounded(tmp_path, text, field):
 
 @pytest.mark.parametrize("column", ["q", "temperature_c", "pressure_pa", "q_sigma"])
 def test_measured_csv_numbers_are_bounded(tmp_path, column):
-    row = {"device": "d", "temperature_c": "20", "pressure_pa": "10", "package": "sealed", "q": "40000",
-           "q_sigma": "40"}  # fmt: skip
+    row = {
+        "device": "d",
+        "temperature_c": "20",
+        "pressure_pa": "10",
+        "package": "sealed",
+        "q": "40000",
+        "q_sigma": "40",
+    }
     row[column] = "1e308"
     path = tmp_path / "measured.csv"
     path.write_text(",".join(row) + "\n" + ",".join(row.values()) + "\n")

@@ -212,9 +212,15 @@ def test_foreign_and_non_hdf5_files_through_every_command(tmp_path, kind):
     path = tmp_path / "run.h5"
     FOREIGN[kind](path)
     before = digest(path)
-    commands = [("show", path), ("show", path, "--verify", "--json"), ("export", path, "--csv", tmp_path / "x"),
-                ("export", path, "--touchstone", tmp_path / "y"), ("fit", path, "--point", 0),
-                ("report", path, "--quiet"), ("run", "--resume", path)]  # fmt: skip
+    commands = [
+        ("show", path),
+        ("show", path, "--verify", "--json"),
+        ("export", path, "--csv", tmp_path / "x"),
+        ("export", path, "--touchstone", tmp_path / "y"),
+        ("fit", path, "--point", 0),
+        ("report", path, "--quiet"),
+        ("run", "--resume", path),
+    ]
     for args in commands:
         result = isolated(cli, *args)
         assert "ok" in result, (args, result)

@@ -10,7 +10,7 @@ from store_kill_writer import sample_metadata, sample_point
 
 from labq.store import RunWriter
 
-HOSTILE = '<script>alert(1)</script><img src=x onerror=alert(2)>[click](javascript:alert(3))![i](http://e/x)|`#'
+HOSTILE = "<script>alert(1)</script><img src=x onerror=alert(2)>[click](javascript:alert(3))![i](http://e/x)|`#"
 DEVICE = REPO / "data/devices/mcvg_2018.toml"
 
 
@@ -29,8 +29,10 @@ def _hostile_run(tmp_path):
 def _hostile_csv(tmp_path):
     path = tmp_path / "measured.csv"
     name, sweep = HOSTILE.replace(",", ";"), "</td><script>x</script>"
-    path.write_text("device,temperature_c,pressure_pa,package,q,sweep\n"
-                    f"{name},20,10,sealed,40000,{sweep}\n{name},30,10,sealed,39000,{sweep}\n")  # fmt: skip
+    path.write_text(
+        "device,temperature_c,pressure_pa,package,q,sweep\n"
+        f"{name},20,10,sealed,40000,{sweep}\n{name},30,10,sealed,39000,{sweep}\n"
+    )
     return path
 
 
@@ -40,8 +42,21 @@ def test_hostile_strings_are_text_in_the_html_and_the_markdown(tmp_path):
     named = re.sub(r'^name = ".*"', 'name = "' + HOSTILE + '"', DEVICE.read_text(), count=1, flags=re.M)
     device.write_text(named)
     html, markdown = tmp_path / "r.html", tmp_path / "r.md"
-    code, _, err = cli("report", run, "--measured", csv, "--device", device, "--out", html, "--markdown", markdown,
-                       "--quiet", "--fit", "none")  # fmt: skip
+    code, _, err = cli(
+        "report",
+        run,
+        "--measured",
+        csv,
+        "--device",
+        device,
+        "--out",
+        html,
+        "--markdown",
+        markdown,
+        "--quiet",
+        "--fit",
+        "none",
+    )
     assert code == 0, err
     page = html.read_text()
     for raw in ("<script>", "<img src=x", "</td><script>", "javascript:alert(3)</"):  # (figures are <img src=data)

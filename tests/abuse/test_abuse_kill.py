@@ -20,9 +20,14 @@ KILLS = 12 if FULL else 3
 
 
 def _start(args: list[str]) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "labq", "run", *args, "--quiet"], cwd=REPO,
-                            env={**os.environ, "HDF5_USE_FILE_LOCKING": "FALSE"}, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    return subprocess.Popen(
+        [sys.executable, "-m", "labq", "run", *args, "--quiet"],
+        cwd=REPO,
+        env={**os.environ, "HDF5_USE_FILE_LOCKING": "FALSE"},
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def test_kill_nine_at_random_moments_then_resume(tmp_path, tiny_protocol, pristine_run):

@@ -22,10 +22,26 @@ LONGER = TINY_PROTOCOL.replace("[20.0, 22.0]", "[20.0, 21.0, 22.0, 23.0]")  # lo
 
 def _start_run(protocol: Path, out: Path, env: dict[str, str]) -> subprocess.Popen:
     return subprocess.Popen(
-        [sys.executable, "-m", "labq", "run", str(protocol), "--bench", str(SIM), "--out", str(out), "--quiet",
-         "--seed", "5"], cwd=REPO, env={**os.environ, **env}, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        [
+            sys.executable,
+            "-m",
+            "labq",
+            "run",
+            str(protocol),
+            "--bench",
+            str(SIM),
+            "--out",
+            str(out),
+            "--quiet",
+            "--seed",
+            "5",
+        ],
+        cwd=REPO,
+        env={**os.environ, **env},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
         text=True,
-    )  # fmt: skip
+    )
 
 
 def _wait_for(path: Path, proc: subprocess.Popen, timeout_s: float = 60.0) -> None:
@@ -84,11 +100,18 @@ def test_two_runs_never_drive_one_bench(tmp_path, tiny_protocol, monkeypatch):
     env = {"LABQ_LOCK_DIR": str(tmp_path / "locks")}
     bench = REPO / "data/benches/sim_tcp.toml"  # instruments on loopback ports: hardware others could share
     holder = subprocess.Popen(
-        [sys.executable, "-c", "import sys, time\nfrom labq.bench import load_bench\n"
-         "from labq.bench.live import lock_instruments\n"
-         f"locks = lock_instruments(load_bench({str(bench)!r}))\nprint('held', flush=True)\ntime.sleep(120)"],
-        cwd=REPO, env={**os.environ, **env}, stdout=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-c",
+            "import sys, time\nfrom labq.bench import load_bench\n"
+            "from labq.bench.live import lock_instruments\n"
+            f"locks = lock_instruments(load_bench({str(bench)!r}))\nprint('held', flush=True)\ntime.sleep(120)",
+        ],
+        cwd=REPO,
+        env={**os.environ, **env},
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
         out = tmp_path / "run.h5"
@@ -113,15 +136,24 @@ def test_two_runs_never_drive_one_bench(tmp_path, tiny_protocol, monkeypatch):
 def test_two_writers_creating_one_file_at_once(tmp_path):
     """Both start before either has made the file: exactly one makes it, the other is refused."""
     out = tmp_path / "run.h5"
-    script = ("import sys, time\nsys.path.insert(0, 'tests')\nfrom store_kill_writer import sample_metadata\n"
-              "from labq.errors import LabqError\nfrom labq.store import RunWriter\n"
-              "time.sleep(max(0.0, float(sys.argv[2]) - time.time()))\n"
-              "try:\n    w = RunWriter.create(sys.argv[1], sample_metadata())\nexcept LabqError as exc:\n"
-              "    print('refused', exc)\nelse:\n    print('made'); time.sleep(1); w.close()\n")  # fmt: skip
+    script = (
+        "import sys, time\nsys.path.insert(0, 'tests')\nfrom store_kill_writer import sample_metadata\n"
+        "from labq.errors import LabqError\nfrom labq.store import RunWriter\n"
+        "time.sleep(max(0.0, float(sys.argv[2]) - time.time()))\n"
+        "try:\n    w = RunWriter.create(sys.argv[1], sample_metadata())\nexcept LabqError as exc:\n"
+        "    print('refused', exc)\nelse:\n    print('made'); time.sleep(1); w.close()\n"
+    )
     start = time.time() + 2.0
-    procs = [subprocess.Popen([sys.executable, "-c", script, str(out), str(start)], cwd=REPO, text=True,
-                              stdout=subprocess.PIPE, env={**os.environ, "HDF5_USE_FILE_LOCKING": "FALSE"})
-             for _ in range(2)]  # fmt: skip
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", script, str(out), str(start)],
+            cwd=REPO,
+            text=True,
+            stdout=subprocess.PIPE,
+            env={**os.environ, "HDF5_USE_FILE_LOCKING": "FALSE"},
+        )
+        for _ in range(2)
+    ]
     results = sorted(p.communicate(timeout=60)[0].split()[0] for p in procs)
     assert results == ["made", "refused"], results
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run.h5"]

@@ -33,8 +33,24 @@ def _run(tmp_path: Path, phase: str, signal: str, *options: str, bench: Path = S
     protocol_path = tmp_path / "protocol.toml"
     protocol_path.write_text(protocol)
     out, state = tmp_path / "run.h5", tmp_path / "state.json"
-    cmd = [sys.executable, str(SIGNAL_RUN), phase, signal, str(state), *options, "--",
-           "run", str(protocol_path), "--bench", str(bench), "--out", str(out), "--quiet", "--seed", "5"]  # fmt: skip
+    cmd = [
+        sys.executable,
+        str(SIGNAL_RUN),
+        phase,
+        signal,
+        str(state),
+        *options,
+        "--",
+        "run",
+        str(protocol_path),
+        "--bench",
+        str(bench),
+        "--out",
+        str(out),
+        "--quiet",
+        "--seed",
+        "5",
+    ]
     proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
     return proc, json.loads(state.read_text()), out
 

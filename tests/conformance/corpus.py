@@ -118,8 +118,7 @@ def _literal(chunk: str, text: str) -> str:
     return re.escape(chunk)
 
 
-def _slot(group: str, name: str, bounds: str | None, equals: str | None, tolerance: str | None,
-          text: str) -> Slot:  # fmt: skip
+def _slot(group: str, name: str, bounds: str | None, equals: str | None, tolerance: str | None, text: str) -> Slot:
     try:
         if name == "block":
             return Slot(group, name, size=int(bounds) if bounds else None)
@@ -287,17 +286,26 @@ def parse(file: str, data: Mapping[str, Any]) -> Corpus:
             _exchange(f"{where} #{i + 1}", ex, formats, sources)
             for i, ex in enumerate(_need(raw, "exchange", list, where))
         )
-        sequences.append(Sequence(
-            id=sid, title=_need(raw, "title", str, where),
-            interface=_one_of(_need(raw, "interface", str, where), INTERFACES, f"{where}: interface"),
-            state=raw.get("state", {}), exchanges=exchanges, applies_to=raw.get("applies_to", ""),
-            setup=raw.get("setup", ""),
-        ))  # fmt: skip
+        sequences.append(
+            Sequence(
+                id=sid,
+                title=_need(raw, "title", str, where),
+                interface=_one_of(_need(raw, "interface", str, where), INTERFACES, f"{where}: interface"),
+                state=raw.get("state", {}),
+                exchanges=exchanges,
+                applies_to=raw.get("applies_to", ""),
+                setup=raw.get("setup", ""),
+            )
+        )
     return Corpus(
-        instrument=_need(head, "name", str, file), model=_need(head, "model", str, file),
-        protocol=protocol, doc=_need(head, "doc", str, file),
-        sources=sources, formats=formats, sequences=tuple(sequences),
-    )  # fmt: skip
+        instrument=_need(head, "name", str, file),
+        model=_need(head, "model", str, file),
+        protocol=protocol,
+        doc=_need(head, "doc", str, file),
+        sources=sources,
+        formats=formats,
+        sequences=tuple(sequences),
+    )
 
 
 def _exchange(where: str, raw: dict[str, Any], formats: Mapping[str, str], sources: Mapping[str, str]) -> Exchange:
@@ -323,11 +331,18 @@ def _exchange(where: str, raw: dict[str, Any], formats: Mapping[str, str], sourc
     if not answer.matches(answer.example):
         raise CorpusError(f"{where}: the example {answer.example[:60]!r} does not match {answer.describe()[:80]}")
     return Exchange(
-        where=where, sent=sent, answer=answer, source=cited, confidence=confidence,
-        note=note, kind=kind, wait_s=float(raw.get("wait_s", 0.0)),
+        where=where,
+        sent=sent,
+        answer=answer,
+        source=cited,
+        confidence=confidence,
+        note=note,
+        kind=kind,
+        wait_s=float(raw.get("wait_s", 0.0)),
         not_before_s=None if "not_before_s" not in raw else float(raw["not_before_s"]),
-        sent_template=sent_template, crc=_one_of(raw.get("crc", "valid"), CRC_MARKS, f"{where}: crc"),
-    )  # fmt: skip
+        sent_template=sent_template,
+        crc=_one_of(raw.get("crc", "valid"), CRC_MARKS, f"{where}: crc"),
+    )
 
 
 def _one_of(value: Any, allowed: tuple[str, ...], where: str) -> str:
@@ -368,7 +383,6 @@ def _need(table: Mapping[str, Any], key: str, kind: type, where: str) -> Any:
     return value
 
 
-
 # ------------------------------------------------------------------------------------------- replay
 def emulator_mismatches(sequence: Sequence, feed: Any, clock: Any, ready_at: Any = None) -> list[str]:
     """Feed a sequence's bytes to an emulator and list every answer that does not fit the corpus.
@@ -388,6 +402,8 @@ def emulator_mismatches(sequence: Sequence, feed: Any, clock: Any, ready_at: Any
             want = ex.answer.describe()[:120]
             problems.append(f"{ex.where}: sent {ex.sent!r}, got {got[:120]!r}, the corpus has {want}")
         if ex.not_before_s is not None and ready_at is not None and ready_at() - sent_at < ex.not_before_s - 1e-6:
-            problems.append(f"{ex.where}: answered {ready_at() - sent_at:.3g} s after {ex.sent!r}, "
-                            f"the corpus says not before {ex.not_before_s:g} s")  # fmt: skip
+            problems.append(
+                f"{ex.where}: answered {ready_at() - sent_at:.3g} s after {ex.sent!r}, "
+                f"the corpus says not before {ex.not_before_s:g} s"
+            )
     return problems

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import shutil
 from html.parser import HTMLParser
+from pathlib import Path
 
 import pytest
 
@@ -14,7 +17,15 @@ from labq.store import open_run
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
+    """The demo's output folder: made here, or (`LABQ_DEMO_OUT`, set by .ci/run) the one the README's first
+    command has just made from this checkout, copied, so CI does not run the two-minute demo twice."""
     out = tmp_path_factory.mktemp("demo")
+    made = os.environ.get("LABQ_DEMO_OUT")
+    if made:
+        names = ("paper_2018_temperature.h5", "paper_2018_pressure.h5", "report.html", "report.json", "report.md")
+        for name in names:
+            shutil.copyfile(Path(made) / name, out / name)
+        return out
     try:
         main(["demo", "--out", str(out), "--quiet"])
     except SystemExit as exc:

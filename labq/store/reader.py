@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+from dataclasses import fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -39,33 +40,15 @@ from labq.store.runfile import (
 if TYPE_CHECKING:
     import pandas as pd
 
-# The points table's columns as `Run.points` gives them (layout columns are left out).
+# The points table's columns as `Run.points` gives them: the stored summary columns (the layout columns
+# after them are left out), the point's text fields after `status`, then what the layout tells.
+_SUMMARY = S.POINT_DTYPE.names[: S.POINT_DTYPE.names.index("fr_offset")]
+_AFTER_STATUS = _SUMMARY.index("status") + 1
 POINT_COLUMNS = (
-    "index",
-    "device",
-    "mode",
-    "repeat",
-    "temperature_c_set",
-    "pressure_pa_set",
-    "package",
-    "temperature_c",
-    "device_temperature_c",
-    "pressure_pa",
-    "gauge_status",
-    "time_start_s",
-    "time_end_s",
-    "drive_v",
-    "started_utc",
-    "stored_utc",
-    "method",
-    "status",
+    *_SUMMARY[:_AFTER_STATUS],
     "reasons",
     "error",
-    "f0_hz",
-    "f0_sigma_hz",
-    "q",
-    "q_sigma",
-    "chi2_red",
+    *_SUMMARY[_AFTER_STATUS:],
     "n_fits",
     "has_frequency_response",
     "has_ringdown",
@@ -334,26 +317,8 @@ class _Damaged(ValueError):
 
 
 # The stored row fields that are `FitResult` and `PointRecord` fields of the same name.
-_FIT_FIELDS = ("method", "f0_hz", "f0_sigma_hz", "q", "q_sigma", "chi2_red", "n")
-_POINT_FIELDS = (
-    "index",
-    "device",
-    "mode",
-    "repeat",
-    "temperature_c_set",
-    "pressure_pa_set",
-    "package",
-    "temperature_c",
-    "device_temperature_c",
-    "pressure_pa",
-    "gauge_status",
-    "time_start_s",
-    "time_end_s",
-    "drive_v",
-    "started_utc",
-    "method",
-    "status",
-)
+_FIT_FIELDS = tuple(f.name for f in fields(FitResult) if f.name in S.FIT_DTYPE.names)
+_POINT_FIELDS = tuple(f.name for f in fields(PointRecord) if f.name in S.POINT_DTYPE.names)
 
 
 def _owned(table: np.ndarray, offsets: np.ndarray, counts: np.ndarray, dtype: np.dtype) -> np.ndarray:

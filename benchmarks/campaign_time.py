@@ -51,10 +51,13 @@ def hidden_seeds(n: int) -> list[int]:
     return [int(hashlib.sha256(f"campaign-{k}".encode()).hexdigest()[:6], 16) for k in range(n)]
 
 
-def protocol_text(mode: str, temperatures: int) -> str:
-    """The shipped protocol for `mode`, with `temperatures` stepped setpoints across -40..60 °C."""
+def protocol_text(mode: str, temperatures: int, ramp_stop_c: float = 60.0) -> str:
+    """The shipped protocol for `mode`, with `temperatures` stepped setpoints across -40..60 °C (a ramp:
+    its slots from -40 °C to `ramp_stop_c`, a shorter run for iteration)."""
     name = "paper_2018_temperature_ramp" if mode == "d" else "paper_2018_temperature"
     text = builtin("protocol", name).read_text(encoding="utf-8")
+    if mode == "d" and ramp_stop_c != 60.0:
+        text = text.replace("stop = 60,", f"stop = {ramp_stop_c:g},")
     if mode != "d" and temperatures != 11:
         step = 100.0 / (temperatures - 1)
         text = re.sub(
@@ -133,8 +136,8 @@ def evaluate(path: Path, mode: str, seed: int, wall_s: float) -> Outcome:
     )
 
 
-def run_one(mode: str, seed: int, temperatures: int, folder: Path) -> Outcome:
-    protocol = parse_protocol(protocol_text(mode, temperatures), f"campaign_time:{mode}")
+def run_one(mode: str, seed: int, temperatures: int, folder: Path, ramp_stop_c: float = 60.0) -> Outcome:
+    protocol = parse_protocol(protocol_text(mode, temperatures, ramp_stop_c), f"campaign_time:{mode}")
     prepared = prepare(protocol, builtin("bench", "sim"), seed=seed)
     out = folder / f"{mode}_{seed}.h5"
     started = time.perf_counter()
@@ -148,6 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=1, help="how many hidden seeds")
     parser.add_argument("--temperatures", type=int, default=11, help="stepped setpoints across -40..60 °C")
     parser.add_argument("--keep", type=Path, help="keep the run files in this folder")
+    parser.add_argument("--ramp-stop", type=float, default=60.0, help="(d): ramp from -40 °C to this only")
     args = parser.parse_args(argv)
     folder = args.keep or Path(tempfile.mkdtemp(prefix="campaign_time_"))
     folder.mkdir(parents=True, exist_ok=True)
@@ -158,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     for seed in hidden_seeds(args.seeds):
         for mode in args.modes:
-            o = run_one(mode, seed, args.temperatures, folder)
+            o = run_one(mode, seed, args.temperatures, folder, args.ramp_stop)
             outcomes.append(o)
             print(
                 f"({mode}) {MODES[mode]:<20} {seed:>8} {o.lab_time_s / 3600:8.2f} h {o.points_per_device:7.1f} "

@@ -8,6 +8,7 @@ amplitude decay time τ = Q/(π f0), spans with the linewidth Γ = f0/Q (docs/me
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -93,8 +94,16 @@ def ringdown_settings(estimate: Estimate, measure: Measure) -> dict[str, float]:
     }
 
 
-def measure_ringdown(probe: ResonanceProbe, estimate: Estimate, measure: Measure) -> Measurement:
-    """Excite at the expected f0, cut the drive, fit the complex envelope (free detuning gives f0)."""
+def measure_ringdown(
+    probe: ResonanceProbe,
+    estimate: Estimate,
+    measure: Measure,
+    fit: Callable[[Ringdown], FitResult] | None = None,
+) -> Measurement:
+    """Excite at the expected f0, cut the drive, fit the complex envelope (free detuning gives f0).
+
+    `fit`: the fit of a trace (default `fit_ringdown` with the trace's filter), e.g. the ramp's chirped one."""
+    fit_trace = fit or _fit_trace
     out = Measurement("ringdown")
     for attempt in range(2):
         s = ringdown_settings(estimate, measure)
@@ -107,25 +116,29 @@ def measure_ringdown(probe: ResonanceProbe, estimate: Estimate, measure: Measure
         )
         out.ringdown = trace
         try:
-            fit = fit_ringdown(
-                trace.time_s,
-                trace.envelope,
-                trace.demod_hz,
-                time_constant_s=trace.time_constant_s,
-                filter_order=trace.filter_order,
-            )
+            result = fit_trace(trace)
         except FitError as exc:  # no fit is a failed point, not a crashed run
             out.fits, out.flags = [], [*out.flags, str(exc)]
             break
-        out.fits = [fit]
-        detuning = abs(fit.f0_hz - estimate.f0_hz)
+        out.fits = [result]
+        detuning = abs(result.f0_hz - estimate.f0_hz)
         # Driven more than a linewidth off resonance: too little amplitude. Drive again at the fitted f0.
-        if attempt == 0 and math.isfinite(fit.q) and fit.q > 0 and detuning > fit.f0_hz / fit.q:
-            estimate = replace(estimate, f0_hz=fit.f0_hz, q=fit.q)
+        if attempt == 0 and math.isfinite(result.q) and result.q > 0 and detuning > result.f0_hz / result.q:
+            estimate = replace(estimate, f0_hz=result.f0_hz, q=result.q)
             continue
         break
     out.flags += ringdown_timing_flags(out.ringdown.settings, estimate.tau_s)  # labq/runner/timing.py
     return out
+
+
+def _fit_trace(trace: Ringdown) -> FitResult:
+    return fit_ringdown(
+        trace.time_s,
+        trace.envelope,
+        trace.demod_hz,
+        time_constant_s=trace.time_constant_s,
+        filter_order=trace.filter_order,
+    )
 
 
 def sweep_grid(estimate: Estimate, span_linewidths: float) -> tuple[float, float]:

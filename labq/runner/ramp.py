@@ -13,12 +13,12 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from labq.fit import FitError
 from labq.protocol import Measure
-from labq.roles import ResonanceProbe, TemperatureChamber
+from labq.results import FitResult
+from labq.roles import ResonanceProbe, Ringdown, TemperatureChamber
 from labq.runner.chirp_fit import fit_ringdown_chirped
 from labq.runner.control import Control
-from labq.runner.measurement import Estimate, Measurement, ringdown_settings
+from labq.runner.measurement import Estimate, Measurement, drift_during, measure_ringdown
 
 
 @dataclass
@@ -67,45 +67,36 @@ def follow_ramp(
         chamber.set_setpoint_c(wanted)
 
 
+RATE_PRIOR_REL = 0.02  # the lag model's predicted f0 rate, as a prior on the ring-down's chirp: ±2 % ...
+RATE_FLOOR_HZ_PER_S = 1e-5  # ... and at least ±10 µHz/s (a rate predicted near 0, at a ramp's turn)
+
+
 def measure_ringdown_chirped(
     probe: ResonanceProbe, estimate: Estimate, measure: Measure, chirp_hz_per_s: Callable[[float], float]
 ) -> Measurement:
-    """A ring-down while f0 moves linearly: the envelope de-chirped by the predicted rate before the fit.
+    """`measure_ringdown` while f0 moves: each trace fitted by `fit_ringdown_chirped`.
 
     While the package warms at dT/dt, f0 moves at β = df0/dT · dT/dt and the free decay's phase gains
-    π·β·t² (1.6 rad over a 5τ record at 0.8 °C/min here), which a constant-detuning fit turns into a biased
-    Q. `chirp_hz_per_s(drive_off_time_s)` predicts β from the lag model and `fit_ringdown_chirped` fits
-    with it; the fit's f0 is then f0 at the drive cut. The raw trace is stored; the fit records β as
-    `extra["dechirp_hz_per_s"]` (`measure_ringdown`'s two attempts, with that fit).
-    """
-    out = Measurement("ringdown")
-    for attempt in range(2):
-        s = ringdown_settings(estimate, measure)
-        trace = probe.ringdown(
-            estimate.f0_hz,
-            excite_s=s["excite_s"],
-            record_s=s["record_s"],
-            time_constant_s=s["time_constant_s"],
-            sample_rate_hz=s["sample_rate_hz"],
-        )
-        beta = chirp_hz_per_s(trace.drive_off_time_s)
+    π·β·t² (1.6 rad over a 5τ record at 0.8 °C/min here), and the SR830's 4 mV drive floor answers at a
+    detuning that moves by ~0.2 linewidth: the fit carries both (labq/runner/chirp_fit.py). The rate is
+    fitted with the lag model's prediction as a prior (±`RATE_PRIOR_REL`): `chirp_hz_per_s(t)` taken
+    when the excitation began, where the chamber had just been read (later, the lag model holds the air
+    at its last reading and under-predicts a ramp's rate by the excitation over the lag, ~4 %). σ_Q
+    includes the rate's remaining uncertainty and Q's own change during the record (`drift_during`)."""
+
+    def fit(trace: Ringdown) -> FitResult:
+        excite_s = float(trace.settings.get("excite_s", 0.0))
+        beta = chirp_hz_per_s(trace.drive_off_time_s - excite_s)
         beta = beta if math.isfinite(beta) else 0.0
-        try:
-            fit = fit_ringdown_chirped(
-                trace.time_s,
-                trace.envelope,
-                trace.demod_hz,
-                beta,
-                time_constant_s=trace.time_constant_s,
-                filter_order=trace.filter_order,
-            )
-        except FitError as exc:
-            out.ringdown, out.fits = trace, []
-            out.flags.append(f"ring-down fit failed: {exc}")
-            break
-        out.ringdown, out.fits = trace, [fit]
-        if attempt == 0 and math.isfinite(fit.q) and fit.q > 0 and abs(fit.f0_hz - estimate.f0_hz) > fit.f0_hz / fit.q:
-            estimate = Estimate(fit.f0_hz, fit.q)  # driven off resonance: too little amplitude; again at f0
-            continue
-        break
-    return out
+        result = fit_ringdown_chirped(
+            trace.time_s,
+            trace.envelope,
+            trace.demod_hz,
+            beta,
+            time_constant_s=trace.time_constant_s,
+            filter_order=trace.filter_order,
+            rate_sigma_hz_per_s=max(RATE_PRIOR_REL * abs(beta), RATE_FLOOR_HZ_PER_S),
+        )
+        return drift_during(result, float(result.extra.get("record_s", 0.0)), estimate.q_per_f0)
+
+    return measure_ringdown(probe, estimate, measure, fit)

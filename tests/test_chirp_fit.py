@@ -1,0 +1,111 @@
+"""The ramp's ring-down fit (labq/runner/chirp_fit.py) on ring-downs simulated the way the lab is: the
+envelope dA/dt = −(γ/2 − iΔ(t))A + u stepped exactly (a matrix exponential per short step) with f0 moving
+linearly, 0.5 V of drive for 2.5τ and then the SR830's 4 mV floor, seen through a 4-pole lock-in filter."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import quad
+from scipy.linalg import expm
+
+from labq.fit.synthetic import lockin_noise
+from labq.runner.chirp_fit import chirped_response, fit_ringdown_chirped
+
+F0_HZ, Q = 4004.25, 4.88e4
+TAU_S = Q / (math.pi * F0_HZ)
+BETA_HZ_PER_S = -1.55e-3  # 0.8 °C/min × −31 ppm/K × 4 kHz: 0.2 linewidth over a 3τ record
+T_S, ORDER, RATE_HZ = 0.1, 4, 64.0
+DRIVE, FLOOR = 0.5, 0.004
+
+
+def simulated(detuning_linewidths: float, record_taus: float = 4.0, beta: float = BETA_HZ_PER_S):
+    """(t, envelope, demod_hz) of one noiseless ring-down; f0 at the cut is F0_HZ."""
+    demod = F0_HZ - detuning_linewidths * F0_HZ / Q
+    half_gamma = 1.0 / TAU_S
+    n = ORDER + 2  # [A, y1..yn, 1]
+
+    def step(t_mid: float, u: float, h: float) -> np.ndarray:
+        m = np.zeros((n, n), dtype=complex)
+        m[0, 0] = -(half_gamma - 2j * math.pi * (F0_HZ + beta * t_mid - demod))
+        m[0, n - 1] = u
+        for j in range(1, ORDER + 1):
+            m[j, j - 1], m[j, j] = 1 / T_S, -1 / T_S
+        return expm(m * h)
+
+    dt = 1.0 / RATE_HZ
+    h = dt / 4
+    start = -2.5 * TAU_S - 12 * TAU_S  # settled on the floor first
+    p0 = half_gamma - 2j * math.pi * (F0_HZ + beta * start - demod)
+    state = np.full(n, FLOOR * complex(chirped_response(np.array([p0]), math.pi * beta)[0][0]), dtype=complex)
+    state[-1] = 1.0
+    t = start
+    while t < -1e-12:
+        u = DRIVE if t >= -2.5 * TAU_S - 1e-12 else FLOOR
+        hh = min(h, -t) if t < 0 else h
+        state = step(t + hh / 2, u, hh) @ state
+        t += hh
+    times = np.arange(0.0, record_taus * TAU_S, dt)
+    out = np.empty(times.size, dtype=complex)
+    for i in range(times.size):
+        out[i] = state[ORDER]
+        for k in range(4):
+            state = step(times[i] + (k + 0.5) * h, FLOOR, h) @ state
+    return times, out, demod
+
+
+def test_the_floor_response_is_the_integral_it_stands_for():
+    p = np.array([0.26 - 0.3j, 0.26 + 0.1j])
+    for chirp in (-4.9e-3, 1e-7, 0.0):
+        s, ds = chirped_response(p, chirp)
+        for pk, sk, dk in zip(p, s, ds, strict=True):
+
+            def integrand(x, part, pk=pk, chirp=chirp, power=0):
+                value = x**power * np.exp(-pk * x - 1j * chirp * x * x)
+                return value.real if part == 0 else value.imag
+
+            exact = complex(*(quad(integrand, 0, 400, args=(part,), limit=400)[0] for part in (0, 1)))
+            moment = complex(*(quad(integrand, 0, 400, args=(part, pk, chirp, 1), limit=400)[0] for part in (0, 1)))
+            assert sk == pytest.approx(exact, rel=1e-7)
+            assert dk == pytest.approx(-moment, rel=1e-6)
+
+
+@pytest.mark.parametrize("detuning", [-0.5, 0.5])
+def test_q_under_a_chirp_with_the_drive_floor_is_unbiased(detuning):
+    """A constant (or chirped constant) floor biases Q by ~0.3 % here; the floor's response at the moving
+    detuning and the filter's gain at it leave < 0.01 %, the rate held (prior 0) or fitted."""
+    t, z, demod = simulated(detuning)
+    for sigma in (0.0, None):
+        fit = fit_ringdown_chirped(
+            t, z, demod, BETA_HZ_PER_S, time_constant_s=T_S, filter_order=ORDER, rate_sigma_hz_per_s=sigma
+        )
+        assert fit.q / Q - 1 == pytest.approx(0.0, abs=1e-4)
+        assert fit.f0_hz == pytest.approx(F0_HZ, abs=2e-4)  # f0 at the cut (the filter's n·T delay removed)
+    assert fit.extra["chirp_hz_per_s"] == pytest.approx(BETA_HZ_PER_S, rel=1e-3)
+
+
+def test_sigma_covers_the_error_with_noise_and_a_wrong_predicted_rate():
+    """With lock-in noise (SNR 2800, as the simulated gyroscopes) and the rate predicted 4 % low with a
+    ±2 % prior, Q's error stays within its σ: over 24 seeds the z scores have an RMS near 1 and no bias."""
+    rng = np.random.default_rng(17)
+    z_scores = []
+    for detuning in (-0.5, 0.0, 0.5):
+        t, clean, demod = simulated(detuning)
+        sigma_n = abs(clean[0]) / 2800.0
+        noise = lockin_noise(rng, (8, t.size), sigma_n, 1.0 / RATE_HZ, T_S, ORDER)
+        for row in noise:
+            fit = fit_ringdown_chirped(
+                t,
+                clean + row,
+                demod,
+                0.96 * BETA_HZ_PER_S,
+                time_constant_s=T_S,
+                filter_order=ORDER,
+                rate_sigma_hz_per_s=0.02 * abs(BETA_HZ_PER_S),
+            )
+            z_scores.append((fit.q - Q) / fit.q_sigma)
+    z = np.array(z_scores)
+    assert 0.6 < math.sqrt(np.mean(z**2)) < 1.5, z
+    assert abs(np.mean(z)) < 0.8, z

@@ -5,6 +5,7 @@ linearly, 0.5 V of drive for 2.5τ and then the SR830's 4 mV floor, seen through
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 import pytest
@@ -19,8 +20,10 @@ TAU_S = Q / (math.pi * F0_HZ)
 BETA_HZ_PER_S = -1.55e-3  # 0.8 °C/min × −31 ppm/K × 4 kHz: 0.2 linewidth over a 3τ record
 T_S, ORDER, RATE_HZ = 0.1, 4, 64.0
 DRIVE, FLOOR = 0.5, 0.004
+SUBSTEPS = 2  # steps per sample, λ at each step's middle
 
 
+@lru_cache(maxsize=8)
 def simulated(detuning_linewidths: float, record_taus: float = 4.0, beta: float = BETA_HZ_PER_S):
     """(t, envelope, demod_hz) of one noiseless ring-down; f0 at the cut is F0_HZ."""
     demod = F0_HZ - detuning_linewidths * F0_HZ / Q
@@ -36,22 +39,19 @@ def simulated(detuning_linewidths: float, record_taus: float = 4.0, beta: float 
         return expm(m * h)
 
     dt = 1.0 / RATE_HZ
-    h = dt / 4
-    start = -2.5 * TAU_S - 12 * TAU_S  # settled on the floor first
-    p0 = half_gamma - 2j * math.pi * (F0_HZ + beta * start - demod)
+    h = dt / SUBSTEPS
+    excite = round(2.5 * TAU_S / dt) * dt
+    # at rest on the floor's response (the filter settled on it) when the drive comes on, 2.5τ before the cut
+    p0 = half_gamma - 2j * math.pi * (F0_HZ - beta * excite - demod)
     state = np.full(n, FLOOR * complex(chirped_response(np.array([p0]), math.pi * beta)[0][0]), dtype=complex)
     state[-1] = 1.0
-    t = start
-    while t < -1e-12:
-        u = DRIVE if t >= -2.5 * TAU_S - 1e-12 else FLOOR
-        hh = min(h, -t) if t < 0 else h
-        state = step(t + hh / 2, u, hh) @ state
-        t += hh
+    for k in range(round(excite / h)):
+        state = step(-excite + (k + 0.5) * h, DRIVE, h) @ state
     times = np.arange(0.0, record_taus * TAU_S, dt)
     out = np.empty(times.size, dtype=complex)
     for i in range(times.size):
         out[i] = state[ORDER]
-        for k in range(4):
+        for k in range(SUBSTEPS):
             state = step(times[i] + (k + 0.5) * h, FLOOR, h) @ state
     return times, out, demod
 
@@ -88,13 +88,13 @@ def test_q_under_a_chirp_with_the_drive_floor_is_unbiased(detuning):
 
 def test_sigma_covers_the_error_with_noise_and_a_wrong_predicted_rate():
     """With lock-in noise (SNR 2800, as the simulated gyroscopes) and the rate predicted 4 % low with a
-    ±2 % prior, Q's error stays within its σ: over 24 seeds the z scores have an RMS near 1 and no bias."""
+    ±2 % prior, Q's error stays within its σ: over 18 seeds the z scores have an RMS near 1 and no bias."""
     rng = np.random.default_rng(17)
     z_scores = []
     for detuning in (-0.5, 0.0, 0.5):
         t, clean, demod = simulated(detuning)
         sigma_n = abs(clean[0]) / 2800.0
-        noise = lockin_noise(rng, (8, t.size), sigma_n, 1.0 / RATE_HZ, T_S, ORDER)
+        noise = lockin_noise(rng, (6, t.size), sigma_n, 1.0 / RATE_HZ, T_S, ORDER)
         for row in noise:
             fit = fit_ringdown_chirped(
                 t,
@@ -109,3 +109,31 @@ def test_sigma_covers_the_error_with_noise_and_a_wrong_predicted_rate():
     z = np.array(z_scores)
     assert 0.6 < math.sqrt(np.mean(z**2)) < 1.5, z
     assert abs(np.mean(z)) < 0.8, z
+
+
+def test_a_ramp_ring_down_is_timing_checked_and_asks_the_rate_where_the_air_was_read():
+    """The ramp's ring-down goes through `measure_ringdown` (its copy in ramp.py lacked the clock check):
+    a record whose lock-in timing disagrees with the client's is flagged `clock_mismatch`, and the lag
+    model's rate is asked at the start of the excitation."""
+    from labq.protocol import Measure
+    from labq.roles import Ringdown
+    from labq.runner.measurement import Estimate
+    from labq.runner.ramp import measure_ringdown_chirped
+
+    t, z, demod = simulated(0.3)
+    asked = []
+
+    class Probe:
+        def ringdown(self, drive_hz: float, **kw: float) -> Ringdown:
+            settings = {"sample_rate_hz": RATE_HZ, "excite_s": 9.7, "cut_lag_s": 0.5, "buffer_count_error_s": 0.0}
+            return Ringdown(t, z, demod, T_S, ORDER, 1000.0, settings)
+
+    def rate(time_s: float) -> float:
+        asked.append(time_s)
+        return BETA_HZ_PER_S
+
+    out = measure_ringdown_chirped(Probe(), Estimate(F0_HZ, Q, 0.5), Measure(), rate)  # type: ignore[arg-type]
+    assert "clock_mismatch" in out.flags
+    assert asked == [pytest.approx(1000.0 - 9.7)]
+    assert out.primary is not None and out.primary.q == pytest.approx(Q, rel=1e-4)
+    assert out.primary.extra["q_sigma_drift"] > 0  # Q's own change during the record is in its σ

@@ -23,7 +23,8 @@ import numpy as np
 from scipy.special import erfcx
 
 from labq.fit import FitError, checks, varpro
-from labq.fit.ringdown import POOR_FIT, _start, filter_transient_rows, transient_s
+from labq.fit.flags import POOR_FIT
+from labq.fit.ringdown import _start, filter_transient_rows, transient_s
 from labq.results import FitResult
 
 SERIES_LIMIT = 1e-3  # |q/p²| below this: the asymptotic series of S (4 terms, error < 1e-9 relative)

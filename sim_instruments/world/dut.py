@@ -93,7 +93,7 @@ class SimDut:
     _at: tuple[float, float] | None = None  # (T, P) of the last Q evaluation
     _f0_at: float = math.nan  # T of the last f0 evaluation
     _amplitude_um: dict[str, float] = field(default_factory=dict)  # per mode, at the last Q evaluation
-    _sens: tuple[float, float, float, float, float] | None = None  # (T, P, |∂f0/∂T|/Δf, |∂lnQ/∂T|, |∂lnQ/∂lnP|)
+    _sens: tuple[float, ...] | None = None  # (T, P, |∂f0/∂T|/Δf, |∂lnQ/∂T|, |∂lnQ/∂lnP|, 2/γ max)
 
     def __post_init__(self) -> None:
         if self.package not in PACKAGES:
@@ -216,13 +216,14 @@ class SimDut:
             or abs(temperature_c - at[0]) > SENSITIVITY_STEP_K
             or (abs(p_gas - at[1]) > SENSITIVITY_PRESSURE_STEP * max(at[1], 1e-12))
         ):
-            f0_lw = lnq_t = lnq_p = 0.0
+            f0_lw = lnq_t = lnq_p = ring = 0.0
             t, p = temperature_c, chamber_pressure_pa
             amplitudes = dict(self._amplitude_um)  # true_q sets them: these probes must not
             for m in self.device.modes:
+                q = self.true_q(m, t, p)
+                ring = max(ring, q / (math.pi * self.true_f0_hz(m, t)))
                 if self.coupling.get(m, 0.0) == 0.0:
                     continue
-                q = self.true_q(m, t, p)
                 linewidth = self.true_f0_hz(m, t) / q
                 f0_lw = max(f0_lw, abs(self.true_f0_hz(m, t + 0.5) - self.true_f0_hz(m, t - 0.5)) / linewidth)
                 lnq_t = max(lnq_t, abs(math.log(self.true_q(m, t + 0.5, p) / self.true_q(m, t - 0.5, p))))
@@ -230,8 +231,15 @@ class SimDut:
                     dq = math.log(self.true_q(m, t, p * 1.1) / self.true_q(m, t, p / 1.1))
                     lnq_p = max(lnq_p, abs(dq) / (2 * math.log(1.1)))
             self._amplitude_um = amplitudes
-            at = self._sens = (temperature_c, p_gas, f0_lw, lnq_t, lnq_p)
+            at = self._sens = (temperature_c, p_gas, f0_lw, lnq_t, lnq_p, ring)
         return at[2], at[3], at[4]
+
+    def rule_ring_s(self) -> float:
+        """The slowest envelope decay time 2/γ = Q/(π f0) where `step_rates` last evaluated the model (the
+        step rule's memory: independent of how far a lazily advanced probe has got)."""
+        if self._sens is not None:
+            return self._sens[5]
+        return max((2.0 / st.gamma_per_s for st in self.modes.values()), default=0.0)
 
     def feedthrough(self, frequency_hz: float) -> complex:
         return self.feedthrough_v_per_v + self.feedthrough_slope_per_hz * (frequency_hz - self.feedthrough_reference_hz)

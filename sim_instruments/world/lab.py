@@ -4,11 +4,13 @@
     lab.chamber.set_setpoint_c(40.0); lab.clock.sleep(600); lab.chamber.air_temperature_c()
     lab.probe("lockin").set_drive(4000.0, 0.5); lab.truth()
 
-Every getter first brings the whole world to `clock.now()` (`sync`), advancing chamber, vacuum and
-probes in lockstep in exact steps whose length the physics sets (`_step_limit_s`): short while the
-device temperature or the pressure moves the DUTs' f0 and Q appreciably within what a probe remembers,
-one step over a quiet hour (docs/simulation.md#the-step-rule). Emulators that sample at exact instants
-call `advance_to(t)` for t ≤ now.
+Every getter first brings the world to `clock.now()` (`sync`), advancing chamber and vacuum in exact
+steps whose length the physics sets (world.step_rule): short while the device temperature or the
+pressure moves the DUTs' f0 and Q appreciably within what a probe remembers, one step over a quiet hour
+(docs/simulation.md#the-step-rule). Each probe follows lazily along the recorded steps when it is read
+or commanded (world.probe_path; `lazy_probes = False` steps every probe at every step, to the same
+bytes with `forget_memories = inf`). Emulators that sample at exact instants call `advance_to(t)` for
+t ≤ now.
 """
 
 from __future__ import annotations
@@ -24,7 +26,16 @@ from labq.sim_instruments.world.chamber import Chamber, ChamberParameters
 from labq.sim_instruments.world.deviations import MAGNITUDES, FormDeviations, ModelForm
 from labq.sim_instruments.world.dut import DeviationSpread, HiddenDeviations, SimDut, default_coupling
 from labq.sim_instruments.world.noise import seeded_rng
+from labq.sim_instruments.world.probe_path import FORGET_MEMORIES, PRUNE_AT, WorldPath, catch_up, forget_window_s
 from labq.sim_instruments.world.resonator import Probe
+from labq.sim_instruments.world.step_rule import (  # noqa: F401 (the names the lab has always exported)
+    F0_TOLERANCE_LINEWIDTHS,
+    MAX_STEP_S,
+    MIN_STEP_S,
+    Q_TOLERANCE,
+    remembered_lag,
+    step_limit_s,
+)
 from labq.sim_instruments.world.vacuum import Vacuum, VacuumParameters
 
 from labq.clock import Clock, VirtualClock
@@ -33,10 +44,6 @@ from labq.errors import InputError
 from labq.model import Device, load_device
 
 DEFAULT_DEVICE = "data/devices/mcvg_2018.toml"
-MAX_STEP_S = math.inf  # an upper bound on a step (bench `[simulation] max_step_s`); the rule sets it
-F0_TOLERANCE_LINEWIDTHS = 0.1  # f0 may move this fraction of its linewidth within a step (or memory)
-MIN_STEP_S = 1e-6  # the rule's floor
-Q_TOLERANCE = 1e-2  # ... and Q this fraction of itself (docs/simulation.md#the-step-rule)
 
 _DUT_KEYS = (
     "device",
@@ -95,7 +102,10 @@ class Lab:
         self._samplers: list[Sampler] = []
         self._lock = threading.RLock()  # transports on several threads share one world
         self.max_step_s = float(max_step_s)
+        self.lazy_probes = True  # probes follow the recorded path when looked at (world.probe_path)
+        self.forget_memories = FORGET_MEMORIES  # inf: a lazy probe replays every step (eager's bytes)
         self._update_duts()
+        self.path = WorldPath(self.t, self.chamber.peek()[1], self.vacuum._p)
 
     # -- construction ----------------------------------------------------------------------------
     @classmethod
@@ -236,50 +246,45 @@ class Lab:
     def _step_limit_s(self, sampling: bool) -> float:
         """The longest step from now within which no probe's DUT parameters move by more than their
         tolerance, in the part of the past the probe remembers (docs/simulation.md#the-step-rule)."""
-        limit = math.inf
-        rate_t = rate_p = None
-        for probe in self._probes.values():
-            dut = probe.dut
-            if dut is None or not dut.modes:
-                continue
-            if rate_t is None:
-                rate_t = self.chamber.temperature_rate_bound_k_per_s()
-                rate_p = self.vacuum.log_rate_bound_per_s()
-            f0_lw_per_k, lnq_per_k, lnq_per_lnp = dut.step_rates(self.chamber.peek()[1], self.vacuum._p)
-            # Fractions of each tolerance used per second; the Q fractions add (both move Q).
-            used = max(
-                rate_t * f0_lw_per_k / F0_TOLERANCE_LINEWIDTHS,
-                (rate_t * lnq_per_k + rate_p * lnq_per_lnp) / Q_TOLERANCE,
-            )
-            if used <= 0.0:
-                continue
-            memory = math.inf if (probe.integrator and sampling) else probe.memory_s()
-            if used * memory <= 1.0:
-                continue  # a quiet world: whatever the step, the remembered drift is within tolerance
-            limit = min(limit, 1.0 / used)
-        return limit
+        return step_limit_s(self._probes.values(), self.chamber, self.vacuum, sampling)
 
     def _step(self, end: float) -> None:
-        """One exact step: chamber and vacuum first, then every probe with its DUT's parameters at the
-        temperature and pressure it remembers over the step (the midpoint for a short step)."""
-        h = end - self.t
+        """One exact step of chamber and vacuum, recorded on the path the probes follow (each with its
+        DUT's parameters at the temperature and pressure it remembers over the step)."""
         t0_c, p0 = self.chamber.peek()[1], self.vacuum._p
         self.chamber.advance(end)
         self.vacuum.advance(end)
         t1_c, p1 = self.chamber.peek()[1], self.vacuum._p
-        for probe in self._probes.values():
-            dut = probe.dut
-            if dut is None:
-                probe.advance(end, t1_c, 0)
-                continue
-            back = _remembered_lag(h, probe.memory_s()) / h
-            dut.update(t1_c - (t1_c - t0_c) * back, p1 - (p1 - p0) * back)
-            probe.advance(end, t1_c, dut.version)
+        self.path.append(end, t0_c, p0, t1_c, p1)
         self.t = end
+        if not self.lazy_probes:
+            for probe in self._probes.values():
+                catch_up(probe, self.path, self.forget_memories)
         wired = {p.dut.name for p in self._probes.values() if p.dut is not None}
         for d in self.duts.values():
             if d.name not in wired:
                 d.update(t1_c, p1)
+        if len(self.path.t) > PRUNE_AT:
+            self._prune_path()
+
+    def _prune_path(self) -> None:
+        """Drop the path no probe can need: before every probe's time, or (a probe that forgets) before
+        twice its forgetting window."""
+        keep = self.t
+        for p in self._probes.values():
+            keep = min(keep, max(p.t, self.t - 2.0 * forget_window_s(p, self.forget_memories)))
+        self.path.prune(keep)
+
+    def _probe_here(self, probe: Probe) -> None:
+        """Bring a lazily advanced probe to the world's present time."""
+        with self._lock:
+            catch_up(probe, self.path, self.forget_memories)
+
+    def _probe_now(self, probe: Probe) -> None:
+        """Bring the world and a probe to `clock.now()`."""
+        with self._lock:
+            self._advance_to(self.clock.now())
+            catch_up(probe, self.path, self.forget_memories)
 
     def _run_due_samplers(self) -> None:
         for s in self._samplers:
@@ -292,7 +297,8 @@ class Lab:
         if p is None:
             self.sync()
             dut = next((d for d in self.duts.values() if d.probe == instrument_name), None)
-            p = Probe(instrument_name, dut, seeded_rng(self.seed, f"probe:{instrument_name}"), sync=self.sync)
+            p = Probe(instrument_name, dut, seeded_rng(self.seed, f"probe:{instrument_name}"))
+            p._sync, p._here = (lambda: self._probe_now(p)), (lambda: self._probe_here(p))
             p.t = self.t
             self._probes[instrument_name] = p
         return p
@@ -407,17 +413,3 @@ def _per_mode(value: Any, drawn: dict[str, float], source: str, field: str) -> d
             out[k] = float(v)
         return out
     raise InputError(source, f"must be a number or a table per mode, not {value!r}", field=field)
-
-
-def _remembered_lag(h_s: float, memory_s: float) -> float:
-    """How far before a step's end lie the parameters a probe's state remembers, for a linear drift:
-    the mean age under the kernel e^{−age/τ} cut at the step's length, τ − h/(e^{h/τ} − 1); h/2 (the
-    midpoint) for a short step, τ for a long one."""
-    if memory_s <= 0.0 or h_s <= 0.0:
-        return 0.5 * max(h_s, 0.0)
-    x = h_s / memory_s
-    if x < 1e-6:
-        return 0.5 * h_s
-    if x > 700.0:
-        return memory_s
-    return memory_s - h_s / math.expm1(x)

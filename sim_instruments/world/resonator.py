@@ -39,10 +39,13 @@ class Probe:
     state (`advance`) in lockstep with the chamber, so the DUT's f0 and Q follow the device temperature.
     """
 
-    def __init__(self, name: str, dut: SimDut | None, rng: np.random.Generator, sync: object = None) -> None:
+    def __init__(
+        self, name: str, dut: SimDut | None, rng: np.random.Generator, sync: object = None, here: object = None
+    ) -> None:
         self.name, self.dut = name, dut
         self._rng = rng
-        self._sync = sync
+        self._sync = sync  # brings the world and this probe to the clock's now
+        self._here = here  # brings this probe to the world's present time (a lazily advanced probe)
         self.t = 0.0
         self.frequency_hz = 1000.0
         self.amplitude_v = 0.0  # rms at the source, as it reaches the DUT
@@ -63,6 +66,8 @@ class Probe:
         lab's present time, for a sampler called back by the lab."""
         if sync:
             self._now()
+        else:
+            self._at_lab()
         if frequency_hz is not None:
             self.frequency_hz = float(frequency_hz)
         if amplitude_v is not None:
@@ -103,12 +108,14 @@ class Probe:
         """The filter output at the probe's own time (no sync; for a caller that advanced the lab)."""
         if self.stages == 0:
             raise ValueError("no filter stages configured")
+        self._at_lab()
         return complex(self._s[len(self.modes) + self.stages - 1])
 
     def integral_now(self) -> complex:
         """The integrator's state at the probe's own time (volt-seconds)."""
         if not self.integrator:
             raise ValueError("no integrator configured")
+        self._at_lab()
         return complex(self._s[-1])
 
     def envelope_m(self) -> dict[str, complex]:
@@ -139,10 +146,20 @@ class Probe:
             self._memory = (key, ring + self.stages * self.time_constant_s)
         return self._memory[1]
 
+    def rule_memory_s(self) -> float:
+        """The memory the step rule uses: the DUT's envelope decay time where the rule last evaluated
+        the model (`SimDut.rule_ring_s`), plus the filter's n·T."""
+        ring = self.dut.rule_ring_s() if self.dut is not None and self.dut.modes else 0.0
+        return ring + self.stages * self.time_constant_s
+
     # -- dynamics ------------------------------------------------------------------------------
     def _now(self) -> None:
         if self._sync is not None:
             self._sync()
+
+    def _at_lab(self) -> None:
+        if self._here is not None:
+            self._here()
 
     def _exact_amplitude_m(self, st: object, w: float) -> complex:
         w0 = 2 * math.pi * st.f0_hz

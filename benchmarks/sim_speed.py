@@ -8,7 +8,9 @@ readings under 1 s).
     exchange charged to the lab clock);
 (c) a 41-point stepped sweep waiting 5τ per point (≈ 11 lab minutes), and a 1200 s thermal soak;
 (d) a world with five driven lock-in probes advanced by 10 lab hours in a steady chamber (goal ≤ 50 ms),
-    and by 10 lab hours that begin with a 30 K ramp at 3 °C/min (the ramp itself reported apart);
+    and by 10 lab hours that begin with a 30 K ramp at 3 °C/min (the ramp itself reported apart), every
+    probe read at the end of each part (lazy probes do their work when read); and a 30 s ring-down
+    buffered at 512 Hz on one of them (the demo's measurement);
 (e) first-request latency against `labq sim serve` (the built-in sim_tcp bench, every instrument) at
     time scales 1, 100, 1000 and 10000, each request after 5 s of idle (goal ≤ 20 ms p99; none of these
     requests has a lab-time latency of its own). `--rounds N` (default 5) requests per instrument and
@@ -99,6 +101,26 @@ def five_probe_world() -> tuple[Lab, list[SR830Emulator]]:
     return lab, lockins
 
 
+def read_all(lockins: list[SR830Emulator]) -> None:
+    """Every lock-in read once: a lazily advanced probe does its work when it is read."""
+    for li in lockins:
+        li.feed(b"SNAP? 1,2\n")
+
+
+def buffered_ringdown() -> tuple[float, float, int]:
+    """(wall s, CPU s, points) of a 30 s ring-down buffered at 512 Hz on one of the five probes (the
+    demo's measurement), the others driven and read once afterwards."""
+    lab, lockins = five_probe_world()
+    li = lockins[0]
+    start, cpu = time.perf_counter(), time.process_time()
+    li.feed(b"OFLT 2;SRAT 13;SEND 0;REST;SLVL 0.004;STRT\n")
+    lab.clock.sleep(30.0)
+    li.feed(b"SPTS?\n")
+    points = len(li.buffer.points)
+    read_all(lockins)
+    return time.perf_counter() - start, time.process_time() - cpu, points
+
+
 def ten_hours() -> tuple[float, int, float, int, float, float, float]:
     """(steady wall s, its steps, ramp-alone wall s, its steps, ramp + rest of 10 h wall s, and the
     CPU seconds of the steady and the ramp parts: on a loaded machine wall time is mostly waiting)."""
@@ -113,16 +135,16 @@ def ten_hours() -> tuple[float, int, float, int, float, float, float]:
     lab._step = counted  # type: ignore[method-assign]
     start, cpu = time.perf_counter(), time.process_time()
     lab.clock.sleep(36000.0)
-    lockins[0].feed(b"SNAP? 1,2\n")
+    read_all(lockins)
     steady, steady_steps, steady_cpu = time.perf_counter() - start, steps[0], time.process_time() - cpu
     steps[0] = 0
     lab.chamber.set_setpoint_c(lab.chamber.setpoint_c + 30.0)  # 600 s of ramp at 3 °C/min
     start, cpu = time.perf_counter(), time.process_time()
     lab.clock.sleep(600.0)
-    lockins[0].feed(b"SNAP? 1,2\n")
+    read_all(lockins)
     ramp, ramp_steps, ramp_cpu = time.perf_counter() - start, steps[0], time.process_time() - cpu
     lab.clock.sleep(36000.0 - 600.0)
-    lockins[0].feed(b"SNAP? 1,2\n")
+    read_all(lockins)
     return steady, steady_steps, ramp, ramp_steps, time.perf_counter() - start, steady_cpu, ramp_cpu
 
 
@@ -227,6 +249,8 @@ def main() -> None:
     )
     print(f"5 probes, 30 K ramp at 3 C/min (600 s):    {ramp:.2f} s wall ({ramp_cpu:.2f} s CPU), {ramp_steps} steps")
     print(f"5 probes, 10 lab h starting with that ramp: {ramp_day:.2f} s wall")
+    ring_wall, ring_cpu, ring_points = buffered_ringdown()
+    print(f"5 probes, 30 s ring-down at 512 Hz:  {ring_wall:.2f} s wall ({ring_cpu:.2f} s CPU), {ring_points} points")
     if "--skip-serve" in sys.argv:
         return
     rounds = int(sys.argv[sys.argv.index("--rounds") + 1]) if "--rounds" in sys.argv else 5

@@ -106,6 +106,9 @@ class Lab:
         self.forget_memories = FORGET_MEMORIES  # inf: a lazy probe replays every step (eager's bytes)
         self._update_duts()
         self.path = WorldPath(self.t, self.chamber.peek()[1], self.vacuum._p)
+        self._rule_limit_s = 0.0  # the step rule's limit the next step is cut within (recorded)
+        self._prune_at = PRUNE_AT
+        self._unwired = list(self.duts.values())  # DUTs no probe follows: updated at every step
 
     # -- construction ----------------------------------------------------------------------------
     @classmethod
@@ -240,6 +243,7 @@ class Lab:
                 refresh_at = self.t + 0.25 * limit
             remaining = stop - self.t
             end = stop if remaining <= limit else self.t + remaining / math.ceil(remaining / limit)
+            self._rule_limit_s = limit
             self._step(end)
             self._run_due_samplers()
 
@@ -255,17 +259,16 @@ class Lab:
         self.chamber.advance(end)
         self.vacuum.advance(end)
         t1_c, p1 = self.chamber.peek()[1], self.vacuum._p
-        self.path.append(end, t0_c, p0, t1_c, p1)
+        self.path.append(end, t0_c, p0, t1_c, p1, self._rule_limit_s)
         self.t = end
         if not self.lazy_probes:
             for probe in self._probes.values():
                 catch_up(probe, self.path, self.forget_memories)
-        wired = {p.dut.name for p in self._probes.values() if p.dut is not None}
-        for d in self.duts.values():
-            if d.name not in wired:
-                d.update(t1_c, p1)
-        if len(self.path.t) > PRUNE_AT:
+        for d in self._unwired:
+            d.update(t1_c, p1)
+        if len(self.path.t) > self._prune_at:
             self._prune_path()
+            self._prune_at = len(self.path.t) + PRUNE_AT
 
     def _prune_path(self) -> None:
         """Drop the path no probe can need: before every probe's time, or (a probe that forgets) before
@@ -301,6 +304,7 @@ class Lab:
             p._sync, p._here = (lambda: self._probe_now(p)), (lambda: self._probe_here(p))
             p.t = self.t
             self._probes[instrument_name] = p
+            self._unwired = [d for d in self._unwired if d is not dut]
         return p
 
     def gauge_factor(self, gauge_name: str) -> float:

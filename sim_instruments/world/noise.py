@@ -15,6 +15,7 @@ import zlib
 
 import numpy as np
 
+_SQRT_HALF = math.sqrt(0.5)
 _PADE6 = (1.0, 0.5, 5 / 44, 1 / 66, 1 / 792, 1 / 15840, 1 / 665280)
 
 
@@ -112,18 +113,21 @@ class LinearStepper:
         """The state after `h` seconds (h >= 0), with a noise draw from `rng` if the system has noise."""
         if h <= 0:
             return s
-        key = float(f"{h:.12g}")
-        st = self._cache.get(key)
+        st = self._cache.get(h)  # the exact length first: a fixed sample rate repeats it
         if st is None:
-            if len(self._cache) >= self._max_cache:
-                self._cache.clear()
-            st = self._cache[key] = self._build(key)
+            key = float(f"{h:.12g}")
+            st = self._cache.get(key)
+            if st is None:
+                if len(self._cache) >= self._max_cache:
+                    self._cache.clear()
+                st = self._cache[key] = self._build(key)
+            self._cache[h] = st
         out = st.phi @ s + st.gamma
         if st.chol is not None and rng is not None:
             k = st.chol.shape[1]
             if self.complex:
-                xi = (rng.standard_normal(k) + 1j * rng.standard_normal(k)) * np.sqrt(0.5)
+                xi = rng.standard_normal((2, k))  # the same draws, in the same order, as two of k
+                out = out + st.chol @ ((xi[0] + 1j * xi[1]) * _SQRT_HALF)
             else:
-                xi = rng.standard_normal(k)
-            out = out + st.chol @ xi
+                out = out + st.chol @ rng.standard_normal(k)
         return out

@@ -48,12 +48,17 @@ def seeded_rng(seed: int, label: str) -> np.random.Generator:
 
 
 class _Step:
-    """The exact discrete map over one step: s' = phi @ s + gamma + chol @ ξ."""
+    """The exact discrete map over one step: s' = phi @ s + gamma + chol @ ξ. For a complex system ξ is
+    circular, (a + i b)/√2 with a, b standard normal, drawn as one real vector [a, b] that `noise`
+    (= [chol, i·chol]/√2) maps in one product."""
 
-    __slots__ = ("chol", "gamma", "phi")
+    __slots__ = ("chol", "gamma", "noise", "phi")
 
-    def __init__(self, phi: np.ndarray, gamma: np.ndarray, chol: np.ndarray | None) -> None:
+    def __init__(self, phi: np.ndarray, gamma: np.ndarray, chol: np.ndarray | None, complex_: bool = False) -> None:
         self.phi, self.gamma, self.chol = phi, gamma, chol
+        self.noise = None
+        if chol is not None:
+            self.noise = np.hstack([chol, 1j * chol]) * _SQRT_HALF if complex_ else chol
 
 
 def _psd_factor(cov: np.ndarray) -> np.ndarray | None:
@@ -88,7 +93,7 @@ class LinearStepper:
             e = expm(a * h)
             return _Step(e[:n, :n], e[:n, n], None)
         phi, qd = self._van_loan(a, h)
-        return _Step(phi[:n, :n], phi[:n, n], _psd_factor(qd[:n, :n]))
+        return _Step(phi[:n, :n], phi[:n, n], _psd_factor(qd[:n, :n]), self.complex)
 
     def _van_loan(self, a: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
         """Φ(h) = e^{ah} and Qd(h) = ∫₀ʰ e^{aτ} Qc e^{aᴴτ} dτ from one block exponential (Van Loan) over
@@ -122,12 +127,8 @@ class LinearStepper:
                     self._cache.clear()
                 st = self._cache[key] = self._build(key)
             self._cache[h] = st
-        out = st.phi @ s + st.gamma
-        if st.chol is not None and rng is not None:
-            k = st.chol.shape[1]
-            if self.complex:
-                xi = rng.standard_normal((2, k))  # the same draws, in the same order, as two of k
-                out = out + st.chol @ ((xi[0] + 1j * xi[1]) * _SQRT_HALF)
-            else:
-                out = out + st.chol @ rng.standard_normal(k)
+        out = st.phi @ s
+        out += st.gamma
+        if st.noise is not None and rng is not None:
+            out += st.noise @ rng.standard_normal(st.noise.shape[1])
         return out

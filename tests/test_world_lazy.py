@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from labq.sim_instruments.emulators.sr830 import SR830Emulator
 from labq.sim_instruments.world import Lab, resonator
+from labq.sim_instruments.world.probe_path import FORGET_MEMORIES
 
 from labq.clock import VirtualClock
 
@@ -68,7 +69,7 @@ def runs() -> dict[str, dict[str, object]]:
     return {
         "eager": _script(_lab(5, lazy=False, forget=math.inf)),
         "replay": _script(_lab(5, lazy=True, forget=math.inf)),
-        "lazy": _script(_lab(5, lazy=True, forget=80.0)),
+        "lazy": _script(_lab(5, lazy=True, forget=FORGET_MEMORIES)),
     }
 
 
@@ -106,7 +107,9 @@ def test_forgetting_without_readout_noise_is_the_same_signal() -> None:
     original = resonator.Probe.advance
     out = {}
     for kind in ("eager", "lazy"):
-        lab = _lab(8, lazy=kind == "lazy", forget=math.inf if kind == "eager" else 80.0, noise_v_per_rt_hz=0.0)
+        lab = _lab(
+            8, lazy=kind == "lazy", forget=math.inf if kind == "eager" else FORGET_MEMORIES, noise_v_per_rt_hz=0.0
+        )
         lb = lab.probe("lb")
         lb.set_drive(_f0(lab, "b") - 0.03, 1.0)
         lab.chamber.set_setpoint_c(10.0)
@@ -136,9 +139,9 @@ def test_noise_after_jumps_has_the_eager_variance() -> None:
     expected = 1e-6**2 / (4 * TC_S)
     variances = {}
     for kind in ("eager", "lazy"):
-        lab = _lab(3, lazy=kind == "lazy", forget=math.inf if kind == "eager" else 80.0)
+        lab = _lab(3, lazy=kind == "lazy", forget=math.inf if kind == "eager" else FORGET_MEMORIES)
         la = lab.probe("la")
-        gap = 2.0 * 80.0 * la.memory_s()
+        gap = 2.0 * FORGET_MEMORIES * la.memory_s()
         z = []
         for _ in range(200):
             lab.clock.sleep(gap)

@@ -10,8 +10,9 @@ with `forget_memories = inf` the result is bit-identical to stepping every probe
 What a probe has not looked at for many of its memory times τ_mem it has forgotten: the part of the
 path older than `forget_memories`·τ_mem is crossed in one exact step with the parameters at its end,
 and only the rest is replayed. The state's dependence on what came before that step is a factor
-≤ e^{−forget_memories} (e^{−50} ≈ 2e-22, far below double precision) for the envelope and filter; its
-noise is the exact noise of the jump (a fresh realisation of the same statistics). The analyser's
+≤ e^{−forget_memories} (e^{−30} ≈ 1e-13: the eager lab's own rounding over ~1e3 steps, 7 orders below
+the readout noise of the largest signal) for the envelope and filter; its noise is the exact noise of
+the jump (a fresh realisation of the same statistics). The analyser's
 integrator does not forget, but it is read only as a difference within a sweep, while its probe is
 being sampled and so replayed step by step (docs/simulation.md#lazy-probes).
 """
@@ -27,7 +28,7 @@ from labq.sim_instruments.world.step_rule import remembered_lag
 if TYPE_CHECKING:
     from labq.sim_instruments.world.resonator import Probe
 
-FORGET_MEMORIES = 50.0  # a probe unread for longer than this many memory times jumps the older part
+FORGET_MEMORIES = 30.0  # a probe unread for longer than this many memory times jumps the older part
 PRUNE_AT = 8192  # entries kept before the path drops what no probe needs any more
 
 

@@ -25,8 +25,8 @@ Q_TEMPERATURE_STEP_K = 0.1  # Q (the model) on this one (Q moves ~0.5 %/K: ±2.5
 PRESSURE_STEP = 1e-3  # ... and on this grid of ln(gas pressure)
 SENSITIVITY_STEP_K = 1.0  # re-evaluate the sensitivities (for the step rule) past this change ...
 SENSITIVITY_PRESSURE_STEP = 0.2  # ... or this relative change of the gas pressure
-_P_GRID = 1.1  # step_rates' pressure points: powers of 1.1 Pa
-_LN_1P1 = math.log(_P_GRID)
+_P_GRID = 1.2  # step_rates' pressure points: powers of 1.2 Pa (its temperature points: whole °C)
+_LN_P_STEP = math.log(_P_GRID)
 RINGDOWN_CUT = 0.1  # a drive cut below this fraction of the drive level is a ring-down's, not a new level
 
 
@@ -211,9 +211,9 @@ class SimDut:
     def step_rates(self, temperature_c: float, chamber_pressure_pa: float) -> tuple[float, float, float]:
         """The sensitivities the lab's step rule needs, worst over the modes the drive reaches:
         (|∂f0/∂T| in linewidths per K, |∂ln Q/∂T| per K, |∂ln Q/∂ln P| of the chamber pressure).
-        Central differences (±0.5 K, ±10 %) about the nearest point of a 0.5 K grid and a grid of
-        ln P in steps of ln 1.1, re-evaluated past a 1 K or 20 % change; the model's Q at the grid points
-        is kept, so that neighbouring re-evaluations share their points."""
+        Central differences (±1 K, ±20 %) about the nearest point of a 1 K grid and a grid of ln P in
+        steps of ln 1.2, re-evaluated past a 1 K or 20 % change; the model's Q at the grid points is
+        kept, so that neighbouring re-evaluations share most of their points."""
         p_gas = 0.0 if self.package == "sealed" else chamber_pressure_pa
         at = self._sens
         if (
@@ -222,9 +222,9 @@ class SimDut:
             or (abs(p_gas - at[1]) > SENSITIVITY_PRESSURE_STEP * max(at[1], 1e-12))
         ):
             f0_lw = lnq_t = lnq_p = ring = 0.0
-            k = round(temperature_c / 0.5)
-            t = 0.5 * k
-            j = round(math.log(p_gas) / _LN_1P1) if p_gas > 0 else None
+            k = round(temperature_c)
+            t = float(k)
+            j = round(math.log(p_gas) / _LN_P_STEP) if p_gas > 0 else None
             amplitudes = dict(self._amplitude_um)  # true_q sets them: these probes must not
             for m in self.device.modes:
                 q = self._grid_q(m, k, j, chamber_pressure_pa)
@@ -232,24 +232,24 @@ class SimDut:
                 if self.coupling.get(m, 0.0) == 0.0:
                     continue
                 linewidth = self.true_f0_hz(m, t) / q
-                f0_lw = max(f0_lw, abs(self.true_f0_hz(m, t + 0.5) - self.true_f0_hz(m, t - 0.5)) / linewidth)
+                f0_lw = max(f0_lw, abs(self.true_f0_hz(m, t + 1.0) - self.true_f0_hz(m, t - 1.0)) / (2 * linewidth))
                 dq_t = self._grid_q(m, k + 1, j, chamber_pressure_pa) / self._grid_q(m, k - 1, j, chamber_pressure_pa)
-                lnq_t = max(lnq_t, abs(math.log(dq_t)))
+                lnq_t = max(lnq_t, abs(math.log(dq_t)) / 2)
                 if j is not None:
                     dq = math.log(self._grid_q(m, k, j + 1, 0.0) / self._grid_q(m, k, j - 1, 0.0))
-                    lnq_p = max(lnq_p, abs(dq) / (2 * _LN_1P1))
+                    lnq_p = max(lnq_p, abs(dq) / (2 * _LN_P_STEP))
             self._amplitude_um = amplitudes
             at = self._sens = (temperature_c, p_gas, f0_lw, lnq_t, lnq_p, ring)
         return at[2], at[3], at[4]
 
     def _grid_q(self, mode: str, k: int, j: int | None, pressure_pa: float) -> float:
-        """The model's Q at 0.5·k °C and (open package) 1.1^j Pa, else `pressure_pa`; kept per point."""
+        """The model's Q at k °C and (open package) 1.2^j Pa, else `pressure_pa`; kept per point."""
         key = (mode, k, j, self.drive_level_v)
         q = self._q_grid.get(key)
         if q is None:
             if len(self._q_grid) > 4096:
                 self._q_grid.clear()
-            q = self._q_grid[key] = self.true_q(mode, 0.5 * k, pressure_pa if j is None else _P_GRID**j)
+            q = self._q_grid[key] = self.true_q(mode, float(k), pressure_pa if j is None else _P_GRID**j)
         return q
 
     def rule_ring_s(self) -> float:

@@ -83,19 +83,18 @@ def test_replaying_every_step_is_bit_identical_to_eager(runs: dict[str, dict[str
 
 
 def test_forgetting_changes_nothing_but_the_noise_realisation(runs: dict[str, dict[str, object]]) -> None:
-    """The chamber is the eager one; both probes' readings (the often-read one, whose steps between
-    readings are joined where the rule allows, and the rarely read one's ring-down after its jump)
-    agree with the eager lab's within their readout noise, point by point."""
+    """The chamber is the eager one; the often-read probe is the eager one until the other's first
+    reading (nothing to forget); the rarely read one's ring-down after its jump agrees with the eager
+    lab's within its readout noise, point by point."""
     eager, lazy = runs["eager"], runs["lazy"]
     assert lazy["chamber"] == eager["chamber"]  # the step pattern does not depend on the probes' laziness
     sigma = math.sqrt(1e-6**2 / (4 * TC_S))  # readout noise per quadrature through one RC stage
     assert np.max(np.abs(eager["ring"])) > 30 * sigma  # a real ring-down, far above the noise
-    assert np.max(np.abs(eager["often"])) > 300 * sigma
-    for key in ("often", "ring"):
-        assert not np.array_equal(eager[key], lazy[key]), key  # a different realisation
-        diff = eager[key] - lazy[key]
-        assert np.max(np.abs(diff.real)) < 5 * math.sqrt(2) * sigma, key
-        assert np.max(np.abs(diff.imag)) < 5 * math.sqrt(2) * sigma, key
+    assert np.array_equal(eager["often"], lazy["often"])  # read every 1.5 s: it never jumps
+    assert not np.array_equal(eager["ring"], lazy["ring"])  # it did jump: a different realisation
+    diff = eager["ring"] - lazy["ring"]
+    assert np.max(np.abs(diff.real)) < 5 * math.sqrt(2) * sigma
+    assert np.max(np.abs(diff.imag)) < 5 * math.sqrt(2) * sigma
 
 
 def test_forgetting_without_readout_noise_is_the_same_signal() -> None:

@@ -106,7 +106,6 @@ class Lab:
         self.forget_memories = FORGET_MEMORIES  # inf: a lazy probe replays every step (eager's bytes)
         self._update_duts()
         self.path = WorldPath(self.t, self.chamber.peek()[1], self.vacuum._p)
-        self._rule_limit_s = 0.0  # the step rule's limit the next step is cut within (recorded)
         self._prune_at = PRUNE_AT
         self._unwired = list(self.duts.values())  # DUTs no probe follows: updated at every step
 
@@ -243,7 +242,6 @@ class Lab:
                 refresh_at = self.t + 0.25 * limit
             remaining = stop - self.t
             end = stop if remaining <= limit else self.t + remaining / math.ceil(remaining / limit)
-            self._rule_limit_s = limit
             self._step(end)
             self._run_due_samplers()
 
@@ -259,7 +257,7 @@ class Lab:
         self.chamber.advance(end)
         self.vacuum.advance(end)
         t1_c, p1 = self.chamber.peek()[1], self.vacuum._p
-        self.path.append(end, t0_c, p0, t1_c, p1, self._rule_limit_s)
+        self.path.append(end, t0_c, p0, t1_c, p1)
         self.t = end
         if not self.lazy_probes:
             for probe in self._probes.values():

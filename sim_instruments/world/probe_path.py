@@ -36,29 +36,25 @@ class WorldPath:
     """Per exact world step: its end time, and (device temperature °C, chamber pressure Pa) at its
     start and at its end. Entry 0 is a zero-length step at the lab's start (or the oldest kept)."""
 
-    __slots__ = ("c0", "c1", "limit", "p0", "p1", "t")
+    __slots__ = ("c0", "c1", "p0", "p1", "t")
 
     def __init__(self, t: float, temperature_c: float, pressure_pa: float) -> None:
         self.t = [t]
         self.c0, self.c1 = [temperature_c], [temperature_c]
         self.p0, self.p1 = [pressure_pa], [pressure_pa]
-        self.limit = [0.0]
 
-    def append(self, t_end: float, c0: float, p0: float, c1: float, p1: float, limit_s: float) -> None:
-        """One world step; `limit_s` is the step rule's limit it was cut within (sampler instants and
-        chamber events cut steps shorter than the rule needs)."""
+    def append(self, t_end: float, c0: float, p0: float, c1: float, p1: float) -> None:
         self.t.append(t_end)
         self.c0.append(c0)
         self.p0.append(p0)
         self.c1.append(c1)
         self.p1.append(p1)
-        self.limit.append(limit_s)
 
     def prune(self, keep_from_s: float) -> None:
         """Drop the entries before the last one at or before `keep_from_s` (it stays as entry 0)."""
         i = bisect_right(self.t, keep_from_s) - 1
         if i > 0:
-            for seq in (self.t, self.c0, self.c1, self.p0, self.p1, self.limit):
+            for seq in (self.t, self.c0, self.c1, self.p0, self.p1):
                 del seq[:i]
 
 
@@ -70,12 +66,7 @@ def forget_window_s(probe: Probe, forget_memories: float) -> float:
 
 
 def catch_up(probe: Probe, path: WorldPath, forget_memories: float = FORGET_MEMORIES) -> None:
-    """Advance `probe` exactly along `path` to its last entry (the lab's time).
-
-    A probe that forgets (`forget_memories` finite) also joins consecutive recorded steps into one as
-    long as the joined step stays within every joined step's rule limit and the path is continuous
-    (a lock-in buffer's 2 ms steps, seen by another probe, are the rule's one step); with
-    `forget_memories = inf` it replays every step as recorded (the eager lab's bytes)."""
+    """Advance `probe` exactly along `path` to its last entry (the lab's time)."""
     times = path.t
     t_now = times[-1]
     if probe.t >= t_now:
@@ -90,31 +81,15 @@ def catch_up(probe: Probe, path: WorldPath, forget_memories: float = FORGET_MEMO
     if j >= i:  # cross the forgotten part in one exact step, with the parameters at its end
         _advance(probe, times[j], path.c1[j], path.p1[j], path.c1[j])
         i = j + 1
-    join = math.isfinite(forget_memories)
-    n, m = len(times), i
-    while m < n:
-        last = _joined_to(path, m, probe.t) if join and m < n - 1 else m
-        end = times[last]
+    for m in range(i, len(times)):
+        end = times[m]
         h = end - probe.t
-        c0, c1, p0, p1 = path.c0[m], path.c1[last], path.p0[m], path.p1[last]
-        m = last + 1
+        c0, c1, p0, p1 = path.c0[m], path.c1[m], path.p0[m], path.p1[m]
         if probe.dut is None or h <= 0.0:
             _advance(probe, end, c1, p1, c1)
             continue
         back = remembered_lag(h, probe.memory_s()) / h
         _advance(probe, end, c1 - (c1 - c0) * back, p1 - (p1 - p0) * back, c1)
-
-
-def _joined_to(path: WorldPath, m: int, start_s: float) -> int:
-    """The last entry a step from `start_s` through entry `m` may join while within the rule."""
-    times, limits, c0, c1, p0, p1 = path.t, path.limit, path.c0, path.c1, path.p0, path.p1
-    limit, last = limits[m], m
-    for k in range(m + 1, len(times)):
-        limit = min(limit, limits[k])
-        if times[k] - start_s > limit or c0[k] != c1[k - 1] or p0[k] != p1[k - 1]:
-            break
-        last = k
-    return last
 
 
 def _advance(probe: Probe, end: float, param_c: float, param_pa: float, temperature_c: float) -> None:

@@ -188,16 +188,57 @@ def paired_sweep(
     )
 
 
-FILTER_SETTLE_TIME_CONSTANTS = 15.0  # a 24 dB/oct filter is within 2e-4 of a step after 15 time constants
+FILTER_SETTLE_TIME_CONSTANTS = 15.0  # the time constant is at least the resonator's wait / 15 ...
+FILTER_STAGES = 4  # ... of a 24 dB/oct filter (the drivers' default slope; fewer stages settle sooner)
+SETTLE_RESIDUAL = 3e-5  # the wait per step leaves at most this fraction of the step unsettled
+
+
+def step_residual(t_s: float, tau_s: float, time_constant_s: float, stages: int = FILTER_STAGES) -> float:
+    """What is left of a step of the drive frequency after `t_s`, as a fraction of the response's change:
+    the resonator's envelope (decay time τ) behind `stages` RC stages (time constant T).
+
+    The reading after a step is the filter's response to the resonator's: the filter's own Erlang tail
+    e^(−t/T)·Σ_{k<n}(t/T)^k/k! plus the resonator's transient e^(−t/τ) passed through the filter,
+    (b/c)^n·[e^(−t/τ) − e^(−t/T)·Σ_{k<n}(ct)^k/k!] with b = 1/T, c = b − 1/τ. On resonance (no beat
+    between the old free oscillation and the new drive) this bounds the leftover; off resonance the
+    filter also attenuates the beat. The leftover is largest where the complex response moves fastest
+    along its circle, at f0, so it broadens the fitted line: Q reads low by about a quarter of it
+    (measured on the simulated lab, docs/measurement.md#lock-in-filter).
+    """
+    a, b = 1.0 / tau_s, 1.0 / time_constant_s
+    x = b * t_s
+    filter_tail = math.exp(-x) * sum(x**k / math.factorial(k) for k in range(stages))
+    c = b - a
+    if abs(c) * t_s < 1e-6:  # resonator and filter equally fast: ∫ v^(n−1) dv
+        passed = math.exp(-a * t_s) * x**stages / math.factorial(stages)
+    else:
+        ct = c * t_s
+        series = sum(ct**k / math.factorial(k) for k in range(stages))
+        passed = (b / c) ** stages * (math.exp(-a * t_s) - math.exp(-x) * series)
+    return filter_tail + abs(passed)
+
+
+def settle_wait_s(tau_s: float, time_constant_s: float, residual: float = SETTLE_RESIDUAL) -> float:
+    """The shortest wait after a step whose `step_residual` is below `residual` (bisection)."""
+    low, high = 0.0, 10.0 * (tau_s + time_constant_s)
+    while step_residual(high, tau_s, time_constant_s) > residual:
+        low, high = high, 2.0 * high
+    for _ in range(40):
+        mid = 0.5 * (low + high)
+        low, high = (mid, high) if step_residual(mid, tau_s, time_constant_s) > residual else (low, mid)
+    return high
 
 
 def sweep_timing(estimate: Estimate, measure: Measure) -> tuple[float, float]:
-    """Wait per step and lock-in time constant: the resonator settles (`sweep_settle_tau`·τ) and the
-    filter settles (15 time constants: after 10 a 24 dB/oct filter still lags a step by 1 %, which biases
-    a stepped sweep like sweeping too fast); the time constant is at least `sweep_integration_s`."""
+    """Wait per step and lock-in time constant. The time constant is at least `sweep_integration_s`
+    (noise bandwidth) and the resonator's `sweep_settle_tau`·τ / 15; the wait is at least
+    `sweep_settle_tau`·τ and 15 time constants, and long enough that resonator and filter together have
+    settled to `SETTLE_RESIDUAL` of the step (`settle_wait_s`). Waiting only max(5τ, 15 T) left 1.8e-3
+    of each step at τ = 1.3 s, T = 1 s and read Q 4e-4 low; at τ = 2 s, 1e-2 (docs/measurement.md)."""
     resonator_s = measure.sweep_settle_tau * estimate.tau_s
     integration_s = max(measure.sweep_integration_s, resonator_s / FILTER_SETTLE_TIME_CONSTANTS)
-    return max(resonator_s, FILTER_SETTLE_TIME_CONSTANTS * integration_s), integration_s
+    wait_s = max(resonator_s, FILTER_SETTLE_TIME_CONSTANTS * integration_s)
+    return max(wait_s, settle_wait_s(estimate.tau_s, integration_s)), integration_s
 
 
 def sweep_fits(trace: FrequencyResponse, settle_s: float, method: str) -> list[FitResult]:

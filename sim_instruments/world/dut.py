@@ -20,9 +20,11 @@ from labq.errors import InputError
 from labq.model import Device, budget, resonance_frequency_hz
 
 PACKAGES = ("open", "sealed")
-TEMPERATURE_STEP_K = 5e-4  # f0 is evaluated on this grid of the device temperature (62 µHz at 4 kHz)
-Q_TEMPERATURE_STEP_K = 0.1  # Q (the model) on this one (Q moves ~0.5 %/K: ±2.5e-4 of Q)
-PRESSURE_STEP = 1e-3  # ... and on this grid of ln(gas pressure)
+TEMPERATURE_STEP_K = 5e-4  # f0 and Q follow the device temperature on this grid (62 µHz at 4 kHz)
+Q_TEMPERATURE_STEP_K = 0.1  # the model (costly) is evaluated at nodes this far apart in temperature ...
+PRESSURE_STEP = 1e-3  # ... and in ln(gas pressure); Q in between is interpolated (error < 1e-6)
+PRESSURE_FINE_STEP = 1e-5  # Q follows ln(gas pressure) on this grid (1e-5 of P: < 1e-5 of Q)
+NODE_CACHE = 64  # model evaluations kept (nodes × modes) before the cache is cleared
 SENSITIVITY_STEP_K = 1.0  # re-evaluate the sensitivities (for the step rule) past this change ...
 SENSITIVITY_PRESSURE_STEP = 0.2  # ... or this relative change of the gas pressure
 RINGDOWN_CUT = 0.1  # a drive cut below this fraction of the drive level is a ring-down's, not a new level
@@ -91,6 +93,7 @@ class SimDut:
     modes: dict[str, ModeState] = field(default_factory=dict)
     version: int = 0  # counts re-evaluations, so a probe knows when to rebuild its system
     _at: tuple[float, float] | None = None  # (T, P) of the last Q evaluation
+    _nodes: dict[tuple[str, int, int], float] = field(default_factory=dict)  # the model's Q at grid nodes
     _f0_at: float = math.nan  # T of the last f0 evaluation
     _amplitude_um: dict[str, float] = field(default_factory=dict)  # per mode, at the last Q evaluation
     _sens: tuple[float, float, float, float, float] | None = None  # (T, P, |∂f0/∂T|/Δf, |∂lnQ/∂T|, |∂lnQ/∂lnP|)
@@ -159,6 +162,7 @@ class SimDut:
         if self._at is not None:
             last_t, last_p = self._f0_at, self._at[1]
             self._at = None  # update() evaluates Q (and with it the amplitude) before f0
+            self._nodes.clear()  # the nodes' Q belong to the old level
             self.update(last_t, last_p)
 
     def truth(self, temperature_c: float, chamber_pressure_pa: float) -> dict[str, object]:
@@ -180,30 +184,64 @@ class SimDut:
 
     # -- what the resonator is stepped with ------------------------------------------------------
     def update(self, temperature_c: float, chamber_pressure_pa: float) -> bool:
-        """Re-evaluate f0 on a 0.5 mK grid of the device temperature (62 µHz at 4 kHz, 0.24 % of the
-        narrowest linewidth), and Q (the costly model) on a 0.1 K grid (Q moves ~0.5 %/K: ±2.5e-4) and a
-        0.1 % grid of the gas pressure; True if anything changed. A grid, not a threshold, so the
-        parameters round to the nearest point instead of lagging behind a drift."""
+        """Re-evaluate f0 and Q on a 0.5 mK grid of the device temperature (62 µHz at 4 kHz, 0.24 % of the
+        narrowest linewidth) and Q on a 1e-5 grid of ln(gas pressure); True if anything changed. The model
+        (costly) is evaluated only at nodes 0.1 K and 1e-3 in ln P apart, and Q interpolated between them
+        linearly in (T, ln P): Q itself is never rounded to a node (a node grid alone put the stepped Q up
+        to ±3e-4 away from the Q the truth reports, a bias no measurement's σ covers). A grid, not a
+        threshold, so the parameters round to the nearest point instead of lagging behind a drift."""
         p_gas = 0.0 if self.package == "sealed" else chamber_pressure_pa
         t_f0 = TEMPERATURE_STEP_K * round(temperature_c / TEMPERATURE_STEP_K)
-        t_q = Q_TEMPERATURE_STEP_K * round(temperature_c / Q_TEMPERATURE_STEP_K)
-        p_q = math.exp(PRESSURE_STEP * round(math.log(p_gas) / PRESSURE_STEP)) if p_gas > 0 else 0.0
-        new_q = self._at != (t_q, p_q)
+        p_q = math.exp(PRESSURE_FINE_STEP * round(math.log(p_gas) / PRESSURE_FINE_STEP)) if p_gas > 0 else 0.0
+        new_q = self._at != (t_f0, p_q)
         if not new_q and t_f0 == self._f0_at:
             return False
-        self._at, self._f0_at = (t_q, p_q), t_f0
+        self._at, self._f0_at = (t_f0, p_q), t_f0
         self.version += 1
         p_q_chamber = chamber_pressure_pa if p_gas == 0.0 else p_q
         for m, mode in self.device.modes.items():
             old = self.modes.get(m)
-            q = self.true_q(m, t_q, p_q_chamber) if new_q or old is None else old.q  # first: it sets Duffing's A
+            q = self._interpolated_q(m, t_f0, p_q_chamber, p_gas > 0) if new_q or old is None else old.q
             self.modes[m] = ModeState(
-                f0_hz=self.true_f0_hz(m, t_f0),
+                f0_hz=self.true_f0_hz(m, t_f0),  # after Q: an amplitude-dependent f0 uses Q's amplitude
                 q=q,
                 effective_mass_kg=mode.effective_mass_kg,
                 coupling=self.coupling.get(m, 0.0),
             )
         return True
+
+    def _interpolated_q(self, mode: str, temperature_c: float, chamber_pressure_pa: float, open_gas: bool) -> float:
+        """Q at (T, P) from the model at the surrounding nodes, linear in T and in ln P (in 1/Q: the losses
+        add). Second order in the node spacing: < 1e-6 of Q for the device models' curvature. An
+        amplitude-dependent form is evaluated where it is (its Q and amplitude must agree: no nodes)."""
+        if self.form.amplitude_dependent:
+            return self.true_q(mode, temperature_c, chamber_pressure_pa)
+        u = temperature_c / Q_TEMPERATURE_STEP_K
+        i0 = math.floor(u)
+        wt = u - i0
+        if open_gas:
+            v = math.log(chamber_pressure_pa) / PRESSURE_STEP
+            j0 = math.floor(v)
+            wp = v - j0
+        else:
+            j0, wp = 0, 0.0
+        inverse = 0.0
+        for di, a in ((0, 1.0 - wt), (1, wt)):
+            for dj, b in ((0, 1.0 - wp), (1, wp)):
+                if a * b == 0.0:
+                    continue
+                inverse += a * b / self._node_q(mode, i0 + di, j0 + dj, chamber_pressure_pa, open_gas)
+        return 1.0 / inverse
+
+    def _node_q(self, mode: str, i: int, j: int, chamber_pressure_pa: float, open_gas: bool) -> float:
+        key = (mode, i, j)
+        q = self._nodes.get(key)
+        if q is None:
+            if len(self._nodes) >= NODE_CACHE:
+                self._nodes.clear()
+            p = math.exp(j * PRESSURE_STEP) if open_gas else chamber_pressure_pa
+            q = self._nodes[key] = self.true_q(mode, i * Q_TEMPERATURE_STEP_K, p)
+        return q
 
     def step_rates(self, temperature_c: float, chamber_pressure_pa: float) -> tuple[float, float, float]:
         """The sensitivities the lab's step rule needs, worst over the modes the drive reaches:

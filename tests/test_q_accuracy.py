@@ -1,0 +1,98 @@
+"""Measured Q against the simulated lab's hidden truth: no bias that the stated σ does not cover.
+
+Two systematics were found this way (docs/measurement.md#lock-in-filter, docs/simulation.md):
+the world stepped Q on a grid of model nodes (0.1 K, 1e-3 in ln P) while its truth was the exact Q, up
+to ±3e-4 apart; and a stepped sweep waited max(5τ, 15 T) per step, which leaves 1e-3..1e-2 of each
+step in the reading near the ring-down threshold and reads Q 4e-4..2e-3 low.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from labq.bench import open_bench
+from labq.protocol import Measure
+from labq.runner.measurement import Estimate, measure_point, step_residual, sweep_timing
+from labq.sim_instruments.world import Lab
+
+
+@pytest.mark.parametrize("temperature_c", [-17.33, 19.96, 20.04, 58.71])
+def test_the_stepped_q_is_the_true_q_between_model_nodes(temperature_c):
+    lab = Lab.for_tests(seed=3, duts={"o": {"package": "open"}, "s": {"package": "sealed"}})
+    for name, pressures in (("o", [0.0171, 3.3, 10.02, 17.99, 29.97, 101.3, 2987.0]), ("s", [0.0])):
+        dut = lab.duts[name]
+        for p in pressures:
+            dut.update(temperature_c, p)
+            for mode in dut.device.modes:
+                assert dut.modes[mode].q == pytest.approx(dut.true_q(mode, temperature_c, p), rel=2e-5)
+
+
+def test_the_sweep_wait_leaves_less_than_its_residual_of_a_step():
+    for q in (400.0, 6e3, 1.6e4, 2.6e4, 5e4):
+        estimate = Estimate(4000.0, q)
+        wait_s, time_constant_s = sweep_timing(estimate, Measure())
+        assert step_residual(wait_s, estimate.tau_s, time_constant_s) <= 3.1e-5
+        assert wait_s >= max(5 * estimate.tau_s, 15 * time_constant_s)
+    # the old wait, max(5τ, 15 T), left 1.8e-3 of the step at τ = 1.3 s, T = 1 s
+    assert step_residual(15.0, 1.3, 1.0) > 1e-3
+
+
+BENCH = """
+[bench]
+name = "q accuracy"
+clock = "virtual"
+seed = 11
+
+[simulation]
+seed = 11
+[simulation.chamber]
+initial_c = 20.0
+fluctuation_k = 0.0          # no f0 wander: the bias of the procedure alone
+
+[instruments.chamber]
+driver = "watlow_f4"
+port = "labqsim://chamber"
+
+[instruments.lockin1]
+driver = "sr830"
+resource = "GPIB0::8::INSTR"
+visa_library = "@labq"
+
+[duts.gyro1]
+device = "data/devices/mcvg_2018.toml"
+probe = "lockin1"
+package = "sealed"
+sealing_pressure_pa = 18.0  # Q ≈ 2.5e4 at 20 °C (τ ≈ 2 s): a sweep just below the ring-down threshold
+"""
+
+
+def test_repeated_stepped_sweeps_read_the_true_q_within_their_standard_error():
+    """Six sweeps at Q ≈ 2.5e4 (real SR830 driver, emulator, readout and thermomechanical noise): the
+    mean error within 3 standard errors (+2e-5) of the truth. Waiting max(5τ, 15 T) read ≈ 0.2 % low."""
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "bench.toml"
+        path.write_text(BENCH.replace("data/devices", str(Path(__file__).parent.parent / "data" / "devices")))
+        bench = open_bench(path)
+    try:
+        lab, clock, probe = bench.lab, bench.clock, bench.probes["lockin1"]
+        bench.chamber.set_setpoint_c(20.0)
+        clock.sleep(3 * 3600)
+        truth = lab.truth()["duts"]["gyro1"]["modes"]["drive"]
+        estimate = Estimate(truth["f0_hz"], truth["q"] * 1.003)
+        probe.set_drive_v(1.0)
+        errors = []
+        for _ in range(6):
+            before = lab.truth()["duts"]["gyro1"]["modes"]["drive"]["q"]
+            fit = measure_point(probe, "sweep", estimate, Measure(sweep_points=41)).primary
+            q_true = 0.5 * (before + lab.truth()["duts"]["gyro1"]["modes"]["drive"]["q"])
+            errors.append(fit.q / q_true - 1.0)
+        e = np.array(errors)
+        standard_error = e.std(ddof=1) / math.sqrt(e.size)
+        assert abs(e.mean()) <= 3 * standard_error + 2e-5, (e.mean(), standard_error)
+    finally:
+        bench.close()

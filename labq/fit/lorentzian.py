@@ -255,6 +255,8 @@ def solve_lorentzian(frequency_hz: object, response: object, time_s: object | No
     jac[:6] = varpro.complex_rows(rows)
     jac[6:] = a * drows[:, 0]  # ∂/∂u0, ∂/∂ln γ (, ∂/∂β)
     cov, s2 = varpro.covariance(jac, sol.cost, u.size)
+    if t is not None:
+        cov = _with_correlated_residuals(cov, jac, sol.residual, t)
     if drift:
         drift["rate"] = float(sol.theta[2]) * drift["scale"]
         drift["sigma"] = math.sqrt(max(cov[8, 8], 0.0)) * drift["scale"]
@@ -285,6 +287,43 @@ def solve_lorentzian(frequency_hz: object, response: object, time_s: object | No
         time_centre_s=drift.get("time_centre_s", math.nan),
         duration_s=drift.get("duration_s", math.nan),
     )
+
+
+CORRELATED_LAG_FRACTION = 0.125  # Bartlett window: residuals this fraction of the points apart in time
+CORRELATED_EXCESS = 2.0  # take the time-correlated variance of Q only when it exceeds the white one this much
+
+
+def _q_variance(cov: np.ndarray) -> float:
+    """Var(ln Q) = Var(ln Γ) + … in the scaled parameters (u0 ≈ 0 relative to f0: Q ∝ 1/γ)."""
+    return float(cov[7, 7])
+
+
+def _with_correlated_residuals(cov: np.ndarray, jac: np.ndarray, residual: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The covariance with residuals correlated in read time: Newey–West (Bartlett-weighted) sandwich
+    A⁻¹ B A⁻¹ over the score contributions Re(conj(J_t)·r_t) in time order, when its Var(ln Γ) exceeds
+    the white estimate by `CORRELATED_EXCESS` (below that the white one, whose own spread is smaller).
+
+    An f0 that wanders (the device temperature follows the chamber air's fluctuation; 20 mK moves f0 by
+    2.5 mHz at 4 kHz, 1 % of a linewidth at Q = 1.6e4) is slow against the reads, so neighbouring reads
+    err together; the white σ then covers a third to a fifth of the scatter of Q (measured on the
+    simulated lab, docs/fitting.md#correlated-residuals). The linear part of the drift is fitted."""
+    n = residual.size
+    order = np.argsort(t, kind="stable")
+    score = (np.conj(jac[:, order]) * residual[order]).real  # (p, n)
+    lag = max(1, round(CORRELATED_LAG_FRACTION * n))
+    b = score @ score.T
+    for k in range(1, lag + 1):
+        c = score[:, k:] @ score[:, :-k].T
+        b += (1.0 - k / (lag + 1)) * (c + c.T)
+    b *= n / max(n - jac.shape[0] / 2, 1.0)  # p real parameters over 2n quadratures
+    try:
+        a_inv = np.linalg.inv(varpro.real_gram(jac))
+    except np.linalg.LinAlgError:
+        return cov
+    sandwich = a_inv @ b @ a_inv
+    if _q_variance(sandwich) > CORRELATED_EXCESS * _q_variance(cov):
+        return sandwich
+    return cov
 
 
 def require_resonance(frequency_hz: object, response: object, sol: LorentzianSolution) -> None:

@@ -133,13 +133,21 @@ def truth_check(rep: Report, cal: Calibration) -> dict[str, Any]:
     truth = rep.truth.get(cal.device)
     if not truth:
         return {}
-    out: dict[str, Any] = {"truth": dict(truth)}
-    for name, value, sigma in (
-        ("extra_inverse_q", cal.extra_inverse_q, cal.extra_inverse_q_sigma),
-        ("air_scale", cal.air_scale, cal.air_scale_sigma),
+    seen = dict(truth)
+    if "air_scale" in seen and seen.get("gauge_factor", 0) > 0:  # a gauge reading k·P: the fit sees s/k
+        seen["air_scale_seen"] = seen["air_scale"] / seen["gauge_factor"]
+    out: dict[str, Any] = {"truth": seen}
+    for name, key, value, sigma in (
+        ("extra_inverse_q", "extra_inverse_q", cal.extra_inverse_q, cal.extra_inverse_q_sigma),
+        (
+            "air_scale",
+            "air_scale_seen" if "air_scale_seen" in seen else "air_scale",
+            cal.air_scale,
+            cal.air_scale_sigma,
+        ),
     ):
-        if name in cal.parameters and name in truth and sigma > 0:
-            out[f"{name}_z"] = (value - truth[name]) / sigma
+        if name in cal.parameters and key in seen and sigma > 0:
+            out[f"{name}_z"] = (value - seen[key]) / sigma
     return out
 
 

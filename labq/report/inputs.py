@@ -331,4 +331,25 @@ def _truth_by_device(truth: Any, points: Any) -> dict[str, dict[str, float]]:
         dut = device_of.get(i)
         if dut is not None:
             out.setdefault(dut, {}).setdefault(str(name), []).append(float(v))
-    return {d: {k: float(np.median(v)) for k, v in qs.items()} for d, qs in out.items()}
+    result = {d: {k: float(np.median(v)) for k, v in qs.items()} for d, qs in out.items()}
+    for dut, factor in _gauge_factors(truth, points).items():
+        result[dut]["gauge_factor"] = factor
+    return result
+
+
+def _gauge_factors(truth: Any, points: Any) -> dict[str, float]:
+    """Per open device: the median over its points of the gauge's reading over the true pressure (the
+    gauge's hidden calibration factor k, which the fitted air scale absorbs as 1/k)."""
+    true_p = {
+        int(i): float(v)
+        for i, q, v in zip(truth["point_index"], truth["quantity"], truth["value"], strict=True)
+        if q == "pressure_pa"
+    }
+    ratios: dict[str, list[float]] = {}
+    for i, dut, package, read in zip(
+        points["index"], points["device"].astype(str), points["package"].astype(str), points["pressure_pa"], strict=True
+    ):
+        p = true_p.get(int(i), math.nan)
+        if package == "open" and read > 0 and p > 0:
+            ratios.setdefault(dut, []).append(float(read) / p)
+    return {d: float(np.median(r)) for d, r in ratios.items()}

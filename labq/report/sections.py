@@ -228,7 +228,7 @@ def _truth_section(rep: Report) -> Section:
             ("extra_inverse_q", c.extra_inverse_q, c.extra_inverse_q_sigma),
             ("air_scale", c.air_scale, c.air_scale_sigma),
         ):
-            true = t.get(name, math.nan)
+            true = t.get("air_scale_seen", t.get(name, math.nan)) if name == "air_scale" else t.get(name, math.nan)
             z = check.get(f"{name}_z")
             fitted = f"{value:.3g} ± {sigma:.2g}" if name in c.parameters else "not fitted"
             cells += [f"{true:.3g}", fitted, "–" if z is None else f"{z:+.1f}"]
@@ -240,6 +240,7 @@ def _truth_section(rep: Report) -> Section:
         (
             "z = (fitted − true)/σ; |z| ≤ 2 recovers the truth within twice the stated uncertainty",
             "the fitted air scale also absorbs the pressure gauge's calibration error (hidden in the simulation "
-            "too), so it need not match the device's own scale",
+            "too): a gauge reading k·P scales it by 1/k, so the true air scale shown is the device's own over the "
+            "median k of its points (free-molecular; labq/report/calibrate.py)",
         ),
     )

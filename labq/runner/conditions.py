@@ -72,7 +72,37 @@ def settle_pressure(
 ) -> list[str]:
     """Ask the controller for `target_pa` and wait for the gauge to be within tolerance for the hold time."""
     controller.set_target_pa(target_pa)
-    return wait_for_pressure(gauge, target_pa, settle, control, settle.pressure_hold_s)
+    flags = wait_for_pressure(gauge, target_pa, settle, control, settle.pressure_hold_s)
+    return flags or wait_for_steady_pressure(gauge, settle, control)
+
+
+PRESSURE_STEADY = 5e-5  # relative change of the gauge between two polls below which the pressure is steady
+PRESSURE_STEADY_MAX_S = 600.0  # at most this much longer than the tolerance hold
+
+
+def wait_for_steady_pressure(gauge: PressureGauge, settle: Settle, control: Control) -> list[str]:
+    """Wait until two gauge readings `poll_s` apart differ by less than `PRESSURE_STEADY` (a flag if they
+    still do after `PRESSURE_STEADY_MAX_S`).
+
+    Within ±tolerance is not settled: a chamber approaching its new pressure with its own time constant
+    (V/S ≈ 20 s) is still 0.2 % off after entering a ±5 % band and holding for a minute. The gas damping
+    then relaxes during the measurement, so Q moves by ∂lnQ/∂lnP × 0.2 % within it, and the mean of the
+    readings before and after (the pressure a point stores) is off by half of that: on the simulated lab
+    the stored pressure read 0.1 % low at every new pressure, the fitted gas scale came out 0.1 % (4–6σ)
+    high and the 30 and 100 Pa sweeps 0.09–0.14 % below the truth stored with them."""
+    start = control.clock.now()
+    previous = gauge.read_pressure_pa()
+    while True:
+        control.wait(settle.poll_s)
+        reading = gauge.read_pressure_pa()
+        if not (reading.ok and previous.ok):
+            return []  # no reading to judge by: the tolerance hold is all there is
+        change = abs(reading.pressure_pa / previous.pressure_pa - 1.0)
+        if change < PRESSURE_STEADY:
+            return []
+        if control.clock.now() - start >= PRESSURE_STEADY_MAX_S:
+            return [f"pressure still changing {change:.1e} per {settle.poll_s:g} s after {PRESSURE_STEADY_MAX_S:g} s"]
+        previous = reading
 
 
 def wait_for_pressure(

@@ -1,6 +1,6 @@
 """Measured Q against the simulated lab's hidden truth: no bias that the stated σ does not cover.
 
-Two systematics were found this way (docs/measurement.md#lock-in-filter, docs/simulation.md):
+Two systematics were found this way (docs/measurement.md#stepped-sweep, docs/simulation.md):
 the world stepped Q on a grid of model nodes (0.1 K, 1e-3 in ln P) while its truth was the exact Q, up
 to ±3e-4 apart; and a stepped sweep waited max(5τ, 15 T) per step, which leaves 1e-3..1e-2 of each
 step in the reading near the ring-down threshold and reads Q 4e-4..2e-3 low.
@@ -14,11 +14,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from labq.sim_instruments.world import Lab
 
 from labq.bench import open_bench
 from labq.protocol import Measure
 from labq.runner.measurement import Estimate, measure_point, step_residual, sweep_timing
-from labq.sim_instruments.world import Lab
 
 
 @pytest.mark.parametrize("temperature_c", [-17.33, 19.96, 20.04, 58.71])

@@ -203,7 +203,7 @@ def step_residual(t_s: float, tau_s: float, time_constant_s: float, stages: int 
     between the old free oscillation and the new drive) this bounds the leftover; off resonance the
     filter also attenuates the beat. The leftover is largest where the complex response moves fastest
     along its circle, at f0, so it broadens the fitted line: Q reads low by about a quarter of it
-    (measured on the simulated lab, docs/measurement.md#lock-in-filter).
+    (measured on the simulated lab, docs/measurement.md#stepped-sweep).
     """
     a, b = 1.0 / tau_s, 1.0 / time_constant_s
     x = b * t_s

@@ -96,3 +96,25 @@ def test_repeated_stepped_sweeps_read_the_true_q_within_their_standard_error():
         assert abs(e.mean()) <= 3 * standard_error + 2e-5, (e.mean(), standard_error)
     finally:
         bench.close()
+
+
+def test_a_settled_pressure_is_steady_not_only_within_tolerance():
+    """From 10 Pa to 30 Pa on the simulated lab (the chamber approaches with V/S = 20 s): settled means
+    the true pressure is within 2e-4 of where it is going, not 0.2 % short of it as after ±5 % for 60 s
+    (which stored a pressure 0.1 % low with every point and biased the gas scale 4–6σ)."""
+    from labq.protocol import Settle
+    from labq.runner.conditions import settle_pressure
+    from labq.runner.control import Control
+
+    bench = open_bench(Path(__file__).parent.parent / "data" / "benches" / "sim.toml")
+    try:
+        lab, clock = bench.lab, bench.clock
+        bench.pressure_controller.set_target_pa(10.0)
+        clock.sleep(1800.0)
+        flags = settle_pressure(bench.pressure_controller, bench.gauge, 30.0, Settle(), Control(clock))
+        assert flags == []
+        settled = lab.truth()["pressure_pa"]
+        clock.sleep(600.0)
+        assert settled == pytest.approx(lab.truth()["pressure_pa"], rel=2e-4)
+    finally:
+        bench.close()

@@ -118,3 +118,23 @@ def test_a_settled_pressure_is_steady_not_only_within_tolerance():
         assert settled == pytest.approx(lab.truth()["pressure_pa"], rel=2e-4)
     finally:
         bench.close()
+
+
+def test_the_reports_truth_of_the_air_scale_is_what_a_gauge_reading_k_p_lets_the_fit_see():
+    """A gauge reading k·P scales the fitted air scale by 1/k: the truth check compares with s/k."""
+    from types import SimpleNamespace
+
+    from labq.report.document import truth_check
+
+    truth = {"open1": {"air_scale": 1.04, "extra_inverse_q": 2e-6, "gauge_factor": 1.014}}
+    cal = SimpleNamespace(
+        device="open1",
+        parameters=("extra_inverse_q", "air_scale"),
+        extra_inverse_q=2e-6,
+        extra_inverse_q_sigma=1e-9,
+        air_scale=1.04 / 1.014 + 1e-4,
+        air_scale_sigma=5e-4,
+    )
+    check = truth_check(SimpleNamespace(truth=truth), cal)
+    assert check["truth"]["air_scale_seen"] == pytest.approx(1.04 / 1.014)
+    assert check["air_scale_z"] == pytest.approx(0.2)  # against the device's own 1.04 it would be −28σ

@@ -70,6 +70,9 @@ class Measure:
     sweep_integration_s: float = 1.0  # ... and at least 15 lock-in time constants of this (noise bandwidth)
     bandwidth_points: int = 41  # the paper's 3 dB method (stepped, magnitude)
     bandwidth_span_linewidths: float = 6.0
+    # Measure the DUTs of one temperature and pressure at once where each has its own probe (their waits
+    # overlap); off by default: drives on neighbouring DUTs at the same time can couple on a real bench.
+    parallel: bool = False
 
 
 @dataclass(frozen=True)
@@ -257,6 +260,7 @@ def parse_protocol(text: str, source: str) -> Protocol:
         bandwidth_span_linewidths=ms.number(
             "bandwidth_span_linewidths", Measure.bandwidth_span_linewidths, minimum=2.0, maximum=B.SPAN_LINEWIDTHS_MAX
         ),
+        parallel=ms.boolean("parallel", Measure.parallel),
     )
 
     se = root.table("search", {})

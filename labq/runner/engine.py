@@ -12,10 +12,12 @@ from __future__ import annotations
 import contextlib
 import itertools
 import math
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
+from labq.clock import run_concurrently
 from labq.errors import InstrumentAlarm, InstrumentError
 from labq.protocol import PlannedPoint, Protocol
 from labq.runner.campaign import Campaign
@@ -30,6 +32,7 @@ from labq.runner.conditions import (
 )
 from labq.runner.control import Control, RunStopped
 from labq.runner.measurement import Estimate, Measurement, choose_method, search_peak
+from labq.runner.parallel import Exclusive, parallel_groups
 from labq.runner.tracking import Tracker, Wiring
 from labq.store.records import PointRecord
 
@@ -101,6 +104,7 @@ class Runner:
         self.summary = RunSummary()
         self._stop_after_point = ""  # set when a point must be the run's last (a chamber alarm)
         self._in_flight: PlannedPoint | None = None
+        self._task = threading.local()  # the point a parallel task measures (its status events name it)
         self._done, self._total, self._start = 0, 0, 0.0
 
     # ---- the loop -------------------------------------------------------------------------------------
@@ -114,45 +118,56 @@ class Runner:
         done = len(plan) - len(todo)
         start = self._start = self.control.clock.now()
         self._total = len(plan)
-        points = todo if chooser is None else itertools.chain(todo, iter(chooser.next_point, None))
+        groups = parallel_groups(todo, self.wiring) if self.protocol.measure.parallel else [[p] for p in todo]
+        if chooser is not None:
+            groups = itertools.chain(groups, ([p] for p in iter(chooser.next_point, None)))
         try:
-            for point in points:
-                self._total = max(self._total, done + 1)
+            for group in groups:
+                point = group[0]
+                self._total = max(self._total, done + len(group))
                 self._done, self._in_flight = done, point
-                self._status(f"point {point.index}: {point.dut}/{point.mode}", "start")
-                record = self._point(point)
-                with self.control.critical():
-                    self.writer.append(record)
-                if chooser is not None:
-                    chooser.stored(record)
-                done += 1
-                summary.completed += 1
-                summary.failed += record.status == "failed"
-                summary.flagged += record.status == "flagged"
-                self.on_event(
-                    Event(
-                        "point",
-                        done,
-                        self._total,
-                        record=record,
-                        lab_time_s=self.control.clock.now() - start,
-                        link_faults=self.bench.fault_count(),
-                    )
-                )
-                self.control.check()  # a stop that arrived while the point was being stored
-                if self._stop_after_point:
-                    summary.stop_kind = "alarm"
-                    raise RunStopped(self._stop_after_point)
-                if record.status == "failed" and self.protocol.on_fault == "stop":
-                    summary.stop_kind = "fault"
-                    raise RunStopped(
-                        f"point {point.index} failed and the protocol says on_fault = 'stop': {record.error}"
-                    )
+                names = ", ".join(f"{p.index}: {p.dut}/{p.mode}" for p in group)
+                self._status(f"point{'s' if len(group) > 1 else ''} {names}", "start")
+                records = [self._point(point)] if len(group) == 1 else self._points_together(group)
+                for point, record in zip(group, records, strict=True):
+                    done += 1
+                    self._store(point, record, done, chooser)
+                for point, record in zip(group, records, strict=True):
+                    if self._stop_after_point:
+                        summary.stop_kind = "alarm"
+                        raise RunStopped(self._stop_after_point)
+                    if record.status == "failed" and self.protocol.on_fault == "stop":
+                        summary.stop_kind = "fault"
+                        raise RunStopped(
+                            f"point {point.index} failed and the protocol says on_fault = 'stop': {record.error}"
+                        )
         except RunStopped as exc:
             summary.stopped = str(exc)
         finally:
             summary.lab_time_s = self.control.clock.now() - start
         return summary
+
+    def _store(self, point: PlannedPoint, record: PointRecord, done: int, chooser: Any) -> None:
+        """Write one point's record, tell the chooser and the display."""
+        summary = self.summary
+        with self.control.critical():
+            self.writer.append(record)
+        if chooser is not None:
+            chooser.stored(record)
+        summary.completed += 1
+        summary.failed += record.status == "failed"
+        summary.flagged += record.status == "flagged"
+        self.on_event(
+            Event(
+                "point",
+                done,
+                self._total,
+                record=record,
+                lab_time_s=self.control.clock.now() - self._start,
+                link_faults=self.bench.fault_count(),
+            )
+        )
+        self.control.check()  # a stop that arrived while the point was being stored
 
     def _status(self, message: str, phase: str) -> None:
         self.on_event(
@@ -162,43 +177,83 @@ class Runner:
                 self._total,
                 message=message,
                 phase=phase,
-                point=self._in_flight,
+                point=getattr(self._task, "point", None) or self._in_flight,
                 lab_time_s=self.control.clock.now() - self._start,
                 link_faults=self.bench.fault_count(),
             )
         )
 
     # ---- one point ------------------------------------------------------------------------------------
-    def _point(self, point: PlannedPoint) -> PointRecord:
-        """Measure one planned point; an instrument fault gives a failed record (an alarm stops the run)."""
-        clock = self.control.clock
-        wiring = self.wiring[point.dut]
-        base = dict(
+    def _base(self, point: PlannedPoint) -> dict[str, Any]:
+        """The fields of a point's record known before it is measured (its start: now)."""
+        return dict(
             index=point.index,
             device=point.dut,
             mode=point.mode,
             repeat=point.repeat,
             temperature_c_set=point.temperature_c_set,
             pressure_pa_set=point.pressure_pa_set,
-            package=wiring.package,
+            package=self.wiring[point.dut].package,
             drive_v=point.drive_v,
-            time_start_s=clock.now(),
+            time_start_s=self.control.clock.now(),
         )
+
+    def _point(self, point: PlannedPoint) -> PointRecord:
+        """Measure one planned point; an instrument fault gives a failed record (an alarm stops the run)."""
+        base = self._base(point)
         faults_before = self.bench.fault_count()
+        record = self._guarded(point, base, lambda: (self._set_conditions(point), self._measure(point, base))[1])
+        return _flag_retried(record, self.bench.fault_count() - faults_before)
+
+    def _guarded(self, point: PlannedPoint, base: dict[str, Any], work: Callable[[], Any]) -> Any:
+        """`work()`'s result; an instrument fault gives a failed record (an alarm also ends the run after it)."""
+        clock = self.control.clock
         try:
-            self._set_conditions(point)
-            record = self._measure(point, base)
+            return work()
         except InstrumentAlarm as exc:
             self._safe()
             self._stop_after_point = f"chamber alarm, bench made safe: {exc}"
             return PointRecord(**base, method=point.method, status="failed", error=str(exc), time_end_s=clock.now())
         except InstrumentError as exc:
             return PointRecord(**base, method=point.method, status="failed", error=str(exc), time_end_s=clock.now())
-        retried = self.bench.fault_count() - faults_before
-        if retried and record.status != "failed":
-            reasons = (*record.reasons, f"{retried} instrument fault(s) retried during the point")
-            record = replace(record, status="flagged", reasons=reasons)
-        return record
+
+    def _points_together(self, group: list[PlannedPoint]) -> list[PointRecord]:
+        """Points at one temperature and pressure, each DUT on its own probe, measured at once
+        (`[measure] parallel`): the conditions are set once (the first point's record carries that time,
+        as it would alone), then every point runs as its own task on the clock, so their waits overlap
+        (`labq.clock`: deterministic on the virtual clock). Each DUT checks its own f0 drift after a new
+        temperature. The records come back in plan order, each as the point would have stored alone."""
+        first = self._base(group[0])
+        failed = self._guarded(group[0], first, lambda: self._set_conditions(group[0]))
+        if failed is not None:  # the conditions were not set: no point of the group is measured
+            rest = [PointRecord(**{**self._base(p), **_failure(failed)}) for p in group[1:]]
+            return [failed, *rest]
+        key = group[0].temperature_c_set
+        check_drift = not math.isnan(key) and key not in self._drift_checked
+        probes = [self.bench.probes[self.wiring[p.dut].probe] for p in group]
+        before = [getattr(p, "fault_count", 0) for p in probes]
+        total_before = self.bench.fault_count()
+
+        def task(point: PlannedPoint, base: dict[str, Any]) -> Callable[[], PointRecord]:
+            def measure() -> PointRecord:
+                self._task.point = point
+                try:
+                    return self._guarded(point, base, lambda: self._measure(point, base, check_drift))
+                finally:
+                    self._task.point = None
+
+            return measure
+
+        bases = [first, *(self._base(p) for p in group[1:])]
+        tasks = [task(p, b) for p, b in zip(group, bases, strict=True)]
+        with self.control.critical():  # a signal is only recorded: each task stops at its next wait
+            results = run_concurrently(self.control.clock, tasks)
+        for result in results:
+            if isinstance(result, BaseException):
+                raise result  # a stop request (or a bug): as it would have from one point
+        own = [getattr(p, "fault_count", 0) - b for p, b in zip(probes, before, strict=True)]
+        shared = self.bench.fault_count() - total_before - sum(own)
+        return [_flag_retried(r, n + shared) for r, n in zip(results, own, strict=True)]
 
     def _safe(self) -> None:
         with contextlib.suppress(InstrumentError):
@@ -237,11 +292,11 @@ class Runner:
             return conditions.pressure_pa
         return point.pressure_pa_set if math.isfinite(point.pressure_pa_set) else math.nan
 
-    def _measure(self, point: PlannedPoint, base: dict[str, Any]) -> PointRecord:
+    def _measure(self, point: PlannedPoint, base: dict[str, Any], check_drift: bool | None = None) -> PointRecord:
         protocol, bench = self.protocol, self.bench
         probe = bench.probes[self.wiring[point.dut].probe]
         gauge = self._gauge_for(point)
-        before = read_conditions(self.campaign.chamber, gauge, self.control)
+        before = read_conditions(self._shared(self.campaign.chamber), gauge, self.control)
         temperature = before.temperature_c if math.isfinite(before.temperature_c) else point.temperature_c_set
         temperature = self.campaign.tracking_temperature_c(point, temperature)  # the device's, where predicted
         pressure = self._conditions_pressure(point, before)
@@ -251,11 +306,11 @@ class Runner:
         if not self.tracker.known(point.dut, point.mode):
             near = f"{point.dut}/{point.mode}: searching for the resonance near {estimate.f0_hz:.2f} Hz"
             self._status(near, "search")
-            estimate = Estimate(search_peak(probe, estimate.f0_hz, protocol.search), estimate.q)
+            estimate = replace(estimate, f0_hz=search_peak(probe, estimate.f0_hz, protocol.search))
         method = choose_method(point.method, estimate, protocol.measure, probe)
         probe.set_drive_v(point.drive_v)
 
-        measurement, after, drift_flags, truth = self._measure_settled(point, probe, method, estimate)
+        measurement, after, drift_flags, truth = self._measure_settled(point, probe, method, estimate, check_drift)
         flags += drift_flags + measurement.flags + after.flags
         probe.drive_off()
 
@@ -299,13 +354,22 @@ class Runner:
         )
 
     def _measure_settled(
-        self, point: PlannedPoint, probe: ResonanceProbe, method: str, estimate: Estimate
+        self,
+        point: PlannedPoint,
+        probe: ResonanceProbe,
+        method: str,
+        estimate: Estimate,
+        fresh: bool | None = None,
     ) -> tuple[Measurement, Conditions, list[str], dict[str, float] | None]:
-        """Measure; again while the pressure strayed during it, or while f0 still drifts after a new setpoint."""
+        """Measure; again while the pressure strayed during it, or while f0 still drifts after a new setpoint.
+
+        `fresh`: whether this is the first measurement at a new temperature (None: the first point
+        measured at it; points measured together each check their own drift)."""
         settle, bench = self.protocol.settle, self.bench
         flags: list[str] = []
         key = point.temperature_c_set  # f0 follows the temperature: check it after each new temperature
-        check_drift = not math.isnan(key) and key not in self._drift_checked and settle.drift_checks > 0
+        fresh = key not in self._drift_checked if fresh is None else fresh
+        check_drift = not math.isnan(key) and fresh and settle.drift_checks > 0
         check_drift = check_drift and self.campaign.drift_check_wanted()
         previous: FrequencyReading | None = None
         excursions = 0
@@ -318,8 +382,8 @@ class Runner:
             measurement = self.campaign.measure(point, probe, method, estimate)  # on a ramp: de-chirped
             truth = _mean_truth(truth_before, self.bench.truth(point.dut, point.mode))  # during this measurement
             gauge = self._gauge_for(point)
-            after = read_conditions(self.campaign.chamber, gauge, self.control)
-            check_chamber(bench.chamber)
+            after = read_conditions(self._shared(self.campaign.chamber), gauge, self.control)
+            check_chamber(self._shared(bench.chamber))
             self.campaign.saw(point, measurement)  # a drift check's reading teaches the lag model too
             target = point.pressure_pa_set
             if gauge is not None and math.isfinite(target) and not within(after, target, settle.pressure_tolerance):
@@ -345,14 +409,35 @@ class Runner:
                 self.control.wait(settle.drift_wait_s)
             previous = current
             drift_checks += 1
-            estimate = Estimate(primary.f0_hz, primary.q) if math.isfinite(primary.q) and primary.q > 0 else estimate
+            if math.isfinite(primary.q) and primary.q > 0:  # keeps q_per_f0 (σ from the drift during a record)
+                estimate = replace(estimate, f0_hz=primary.f0_hz, q=primary.q)
             self._status(f"{point.dut}: checking that f0 has stopped drifting", "drift check")
         self._drift_checked.add(key)
         return measurement, after, flags, truth
 
     def _gauge_for(self, point: PlannedPoint) -> PressureGauge | None:
         """The gauge, when it reads the gas around this DUT (an open package); a sealed one keeps its own."""
-        return self.bench.gauge if self.wiring[point.dut].package == "open" else None
+        return self._shared(self.bench.gauge) if self.wiring[point.dut].package == "open" else None
+
+    def _shared(self, instrument: Any) -> Any:
+        """An instrument every DUT uses (chamber, gauge): in a task of `_points_together`, each call on it
+        is kept whole against the other tasks (`labq.runner.parallel.Exclusive`)."""
+        if instrument is None or getattr(self._task, "point", None) is None:
+            return instrument
+        return Exclusive(instrument, self.control.clock)
+
+
+def _flag_retried(record: PointRecord, retried: int) -> PointRecord:
+    """A point that met (and retried) instrument faults is flagged, saying how many."""
+    if retried and record.status != "failed":
+        reasons = (*record.reasons, f"{retried} instrument fault(s) retried during the point")
+        record = replace(record, status="flagged", reasons=reasons)
+    return record
+
+
+def _failure(record: PointRecord) -> dict[str, Any]:
+    """The fields that make another point of a group fail as `record` did (conditions not set)."""
+    return {"method": record.method, "status": "failed", "error": record.error, "time_end_s": record.time_end_s}
 
 
 @dataclass(frozen=True)

@@ -3,6 +3,8 @@
 `execute` keeps it up to date: at every runner event it is rewritten whole (a temporary file renamed over
 it, so a reader never sees half of it) with the phase and the point in flight, the lab time, the link
 faults met so far and the last few things the runner said; at the end, how the run ended (`OUTCOMES`).
+`duts` holds the phase of every DUT with a point in flight: several at once when the DUTs of one
+temperature are measured together (`[measure] parallel`); `phase` and `point` are the latest event's.
 A reader needs nothing from the run file's writer to read it, and the run file is complete without it:
 it is advisory. A killed run leaves the last status it wrote ("running", with the pid and host of a
 process that is gone), which `writer_alive` recognises.
@@ -10,6 +12,7 @@ process that is gone), which `writer_alive` recognises.
     {"format": "labq-run-status", "version": 1, "state": "running", "phase": "settle",
      "message": "settling at 20 °C", "point": {"index": 3, "dut": "gyro1", ...}, "done": 3, "total": 12,
      "lab_time_s": 4200.0, "estimate_lab_time_s": 23000.0, "link_faults": 0, "pid": 4242, "host": "bench-pc",
+     "duts": {"gyro1": {"phase": "ring-down", "message": "...", "index": 3}},
      "started_utc": "...", "updated_utc": "...",
      "recent": [{"utc": "...", "lab_time_s": 4100.0, "phase": "...", "message": "..."}, ...]}
 """
@@ -75,6 +78,7 @@ class StatusBoard:
             "started_utc": utc_now(),
             "updated_utc": "",
             "recent": [],
+            "duts": {},
         }
         self._write()
 
@@ -84,6 +88,7 @@ class StatusBoard:
         if event.kind == "point" and event.record is not None:
             r = event.record
             doc.update(done=event.done, phase="", point=None, message=f"stored point {r.index} ({r.status})")
+            doc["duts"].pop(r.device, None)
             self._note("stored", doc["message"])
         else:
             p = event.point
@@ -101,12 +106,14 @@ class StatusBoard:
                 }
             )
             doc.update(phase=event.phase, message=event.message, point=point)
+            if p is not None:
+                doc["duts"][p.dut] = {"phase": event.phase, "message": event.message, "index": p.index}
             self._note(event.phase, event.message)
         self._write()
 
     def finish(self, outcome: str, message: str = "") -> None:
         """The run has ended with `outcome` (one of `OUTCOMES`); `message` says why it stopped."""
-        self._doc.update(state=outcome, phase="", point=None, message=message or outcome)
+        self._doc.update(state=outcome, phase="", point=None, message=message or outcome, duts={})
         self._note(outcome, message or outcome)
         self._write()
 

@@ -43,6 +43,7 @@ MODES = {
     "c": "device-aware settle",
     "d": "continuous ramp",
 }
+PARALLEL = {"default": None, "on": True, "off": False}  # --parallel
 SEALING_PA = 10.0  # the bench's [duts.gyro*] sealing_pressure_pa
 
 
@@ -51,8 +52,11 @@ def hidden_seeds(n: int) -> list[int]:
     return [int(hashlib.sha256(f"campaign-{k}".encode()).hexdigest()[:6], 16) for k in range(n)]
 
 
-def protocol_text(mode: str, temperatures: int) -> str:
-    """The shipped protocol for `mode`, with `temperatures` stepped setpoints across -40..60 °C."""
+def protocol_text(mode: str, temperatures: int, parallel: bool | None = None) -> str:
+    """The shipped protocol for `mode`, with `temperatures` stepped setpoints across -40..60 °C.
+
+    `parallel` (`[measure] parallel`, the three DUTs of a temperature at once): None = on for (c) only,
+    so (a) and (b) stay the sequential campaigns they were."""
     name = "paper_2018_temperature_ramp" if mode == "d" else "paper_2018_temperature"
     text = builtin("protocol", name).read_text(encoding="utf-8")
     if mode != "d" and temperatures != 11:
@@ -66,6 +70,8 @@ def protocol_text(mode: str, temperatures: int) -> str:
     if mode == "c":
         text = text.replace('on_fault = "continue"', 'on_fault = "continue"\nsettle = "device"')
         text = text.replace("[settle]", "[settle]\ndevice_tolerance_c = 0.05\ndevice_hold_s = 60\ndevice_lag_s = 300")
+    if (mode == "c") if parallel is None else parallel:
+        text = text.replace("[measure]", "[measure]\nparallel = true")
     return text
 
 
@@ -133,8 +139,8 @@ def evaluate(path: Path, mode: str, seed: int, wall_s: float) -> Outcome:
     )
 
 
-def run_one(mode: str, seed: int, temperatures: int, folder: Path) -> Outcome:
-    protocol = parse_protocol(protocol_text(mode, temperatures), f"campaign_time:{mode}")
+def run_one(mode: str, seed: int, temperatures: int, folder: Path, parallel: bool | None = None) -> Outcome:
+    protocol = parse_protocol(protocol_text(mode, temperatures, parallel), f"campaign_time:{mode}")
     prepared = prepare(protocol, builtin("bench", "sim"), seed=seed)
     out = folder / f"{mode}_{seed}.h5"
     started = time.perf_counter()
@@ -148,6 +154,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=1, help="how many hidden seeds")
     parser.add_argument("--temperatures", type=int, default=11, help="stepped setpoints across -40..60 °C")
     parser.add_argument("--keep", type=Path, help="keep the run files in this folder")
+    parser.add_argument(
+        "--parallel",
+        choices=["default", "on", "off"],
+        default="default",
+        help="[measure] parallel: default = on for (c) only; on/off for every stepped mode",
+    )
     args = parser.parse_args(argv)
     folder = args.keep or Path(tempfile.mkdtemp(prefix="campaign_time_"))
     folder.mkdir(parents=True, exist_ok=True)
@@ -158,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     for seed in hidden_seeds(args.seeds):
         for mode in args.modes:
-            o = run_one(mode, seed, args.temperatures, folder)
+            o = run_one(mode, seed, args.temperatures, folder, PARALLEL[args.parallel])
             outcomes.append(o)
             print(
                 f"({mode}) {MODES[mode]:<20} {seed:>8} {o.lab_time_s / 3600:8.2f} h {o.points_per_device:7.1f} "

@@ -15,6 +15,7 @@ import json
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 from labq import bounds as B
 from labq.adaptive.spec import AdaptiveSpec, parse_adaptive
@@ -52,6 +53,9 @@ class Settle:
     boost_gain: float = 2.0  # chamber set point = target + gain x (target - predicted device temperature) ...
     boost_max_c: float = 15.0  # ... at most this far from the target (and within the bench's limits)
     boost_lead_s: float = 90.0  # ... the device temperature predicted this far ahead (the air loop's lag)
+    # "plan" (default): the set point plan that settles the predicted devices soonest, from the learned air
+    # loop and lags, re-planned every poll; "proportional": the boost law of the three keys above
+    boost: str = "plan"
 
 
 @dataclass(frozen=True)
@@ -336,7 +340,7 @@ def _campaign(
     return {"mode": mode, "settle_strategy": strategy, "ramp_c_per_min": rate}
 
 
-def _device_settle(st: Fields) -> dict[str, float]:
+def _device_settle(st: Fields) -> dict[str, Any]:
     """The `[settle]` keys of the soak and device-aware strategies, each against its bound."""
     wait = {"nonnegative": True, "maximum": B.WAIT_MAX_S}
     return {
@@ -347,4 +351,5 @@ def _device_settle(st: Fields) -> dict[str, float]:
         "boost_gain": st.number("boost_gain", Settle.boost_gain, nonnegative=True, maximum=B.BOOST_GAIN_MAX),
         "boost_max_c": st.number("boost_max_c", Settle.boost_max_c, nonnegative=True, maximum=B.BOOST_MAX_C),
         "boost_lead_s": st.number("boost_lead_s", Settle.boost_lead_s, nonnegative=True, maximum=B.WAIT_MAX_S),
+        "boost": st.string("boost", Settle.boost, choices=("plan", "proportional")),
     }

@@ -16,8 +16,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from labq.protocol import PlannedPoint, Protocol
+from labq.runner.air_loop import AirLoop
 from labq.runner.control import Control
-from labq.runner.device_settle import bounded_setpoint, settle_device, soak
+from labq.runner.device_settle import SetpointPlanner, bounded_setpoint, settle_device, soak
 from labq.runner.measurement import Estimate, Measurement, measure_point
 from labq.runner.ramp import RampSchedule, follow_ramp, measure_ringdown_chirped
 from labq.runner.thermal_lag import AirHistory, LagModel, RecordingChamber
@@ -43,8 +44,12 @@ class Campaign:
         self.protocol, self.control = protocol, control
         self.air = AirHistory()
         chamber = bench.chamber
-        self.chamber = RecordingChamber(chamber, self.air, control.clock.now) if chamber is not None else None
         self.limits: Limits | None = getattr(chamber, "limits", {}).get("temperature_c") if chamber else None
+        rate = self.limits.max_rate_per_min if self.limits is not None else None
+        self.air_loop = AirLoop(rate / 60.0 if rate else None)  # the air's response to the set point
+        self.chamber = (
+            RecordingChamber(chamber, self.air, control.clock.now, self.air_loop) if chamber is not None else None
+        )
         self.lags: dict[tuple[str, str], LagModel] = {}
         for dut in protocol.duts:
             for mode in protocol.modes:
@@ -92,7 +97,11 @@ class Campaign:
             self._predict_all,
             limits=self.limits,
             window=self.protocol.temperature_limits_c,
+            planner=SetpointPlanner(self.air_loop, self._devices_and_lags),
         )
+
+    def _devices_and_lags(self, time_s: float) -> list[tuple[float, float]]:
+        return [(lag.predict_c(time_s), lag.tau_s) for lag in self.lags.values()]
 
     def _predict_all(self, time_s: float) -> list[float]:
         return [lag.predict_c(time_s) for lag in self.lags.values()]

@@ -1,6 +1,15 @@
 """Settling strategies beyond today's air hold: a fixed soak, and device-aware settling with a boosted set point.
 
-`settle = "device"`: every `poll_s` the chamber set point is driven ahead of the target by
+`settle = "device"`, `boost = "plan"` (the default): every `poll_s` the set point is re-planned
+(`SetpointPlanner`): of the plans "hold S for k polls, then the target" (S within ±`boost_max_c` and the
+limits, k up to half the horizon), the one whose forecast settles every DUT's device soonest, the air
+forecast by the air loop learned from the runner's own set points and readings (`labq.runner.air_loop`)
+and each device by its learned lag. The first poll's set point of that plan is sent (moved at most at the
+ramp rate); so the air ramps at the bench's limit to an overshoot and back, timed to land the devices on
+the target (the time-optimal shape for a ramp-limited air and a first-order package), and each poll
+corrects for what the forecast got wrong.
+
+`boost = "proportional"`: every `poll_s` the chamber set point is driven ahead of the target by
 `boost_gain` × (target − the device temperature predicted `boost_lead_s` ahead, the air held as it
 is: a lead for the air loop's own lag), at most `boost_max_c` away, within the bench's
 limits, and never faster than the bench's ramp rate; settled when every DUT's predicted device temperature
@@ -15,11 +24,19 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
+import numpy as np
+
 from labq.limits import Limits
 from labq.protocol import Settle
 from labq.roles import TemperatureChamber
+from labq.runner.air_loop import AirLoop, device_forecast
 from labq.runner.control import Control
 from labq.settling import hold_in_band
+
+PLAN_STEP_S = 10.0  # the forecast's step
+PLAN_HORIZON_S = 1800.0  # how far ahead a plan is judged
+PLAN_LEVELS = 41  # boost levels across ±boost_max_c
+PLAN_TOLERANCE = 0.6  # a plan must land the forecast within this share of the tolerance (the forecast errs)
 
 
 def bounded_setpoint(
@@ -48,11 +65,13 @@ def settle_device(
     *,
     limits: Limits | None = None,
     window: tuple[float, float] | None = None,
+    planner: SetpointPlanner | None = None,
 ) -> list[str]:
     """Drive the set point ahead until every predicted device temperature holds near `target_c`; flags if not.
 
-    `predict(t)` gives each DUT's predicted device temperature at clock time `t`. The chamber is left at
-    the target itself (the boost removed) when this returns.
+    `predict(t)` gives each DUT's predicted device temperature at clock time `t`; `planner` (with
+    `boost = "plan"`) the set point to send, else the proportional law. The chamber is left at the target
+    itself (the boost removed) when this returns.
     """
     clock = control.clock
     setpoint = chamber.read_setpoint_c()
@@ -61,7 +80,7 @@ def settle_device(
     worst = math.nan
     while True:
         cycle = clock.now()
-        chamber.read_temperature_c()  # recorded in the air history by the runner's chamber
+        air_c = chamber.read_temperature_c()  # recorded in the air history by the runner's chamber
         devices = [d for d in predict(cycle) if math.isfinite(d)]
         worst = max(devices, key=lambda d: abs(d - target_c)) if devices else target_c
         if abs(worst - target_c) <= settle.device_tolerance_c:
@@ -72,9 +91,12 @@ def settle_device(
             in_band_since = None
         if cycle - begin >= settle.temperature_timeout_s:
             break
-        ahead = [d for d in predict(cycle + settle.boost_lead_s) if math.isfinite(d)]  # the air held as it is
-        mean_error = sum(target_c - d for d in ahead) / len(ahead) if ahead else 0.0
-        wanted = target_c + max(-settle.boost_max_c, min(settle.boost_max_c, settle.boost_gain * mean_error))
+        if planner is not None and settle.boost == "plan":
+            wanted = planner.setpoint_c(cycle, air_c, target_c, settle, limits, window)
+        else:
+            ahead = [d for d in predict(cycle + settle.boost_lead_s) if math.isfinite(d)]  # the air held as it is
+            mean_error = sum(target_c - d for d in ahead) / len(ahead) if ahead else 0.0
+            wanted = target_c + max(-settle.boost_max_c, min(settle.boost_max_c, settle.boost_gain * mean_error))
         new = bounded_setpoint(wanted, setpoint, settle.poll_s, limits, window)
         if abs(new - setpoint) > 1e-3:
             chamber.set_setpoint_c(new)  # the driver walks it at the ramp limit: at most one poll's time
@@ -88,6 +110,54 @@ def settle_device(
         f"device temperature not settled: predicted {worst:.3f} °C after {clock.now() - begin:.0f} s "
         f"(target {target_c:g} °C)"
     ]
+
+
+class SetpointPlanner:
+    """The set point that settles every DUT's predicted device temperature soonest (see the module)."""
+
+    def __init__(self, loop: AirLoop, devices: Callable[[float], list[tuple[float, float]]]) -> None:
+        self.loop = loop
+        self.devices = devices  # clock time -> [(predicted device temperature, lag τ)] per DUT
+
+    def setpoint_c(
+        self,
+        time_s: float,
+        air_c: float,
+        target_c: float,
+        settle: Settle,
+        limits: Limits | None,
+        window: tuple[float, float] | None,
+    ) -> float:
+        states = [(d, tau) for d, tau in self.devices(time_s) if math.isfinite(d) and tau > 0]
+        if not states or not math.isfinite(air_c):
+            return target_c
+        levels = np.unique(
+            [bounded_setpoint(target_c + b, math.nan, 0.0, limits, window) for b in
+             np.linspace(-settle.boost_max_c, settle.boost_max_c, PLAN_LEVELS)]
+        )  # fmt: skip
+        steps = int(PLAN_HORIZON_S / PLAN_STEP_S)
+        holds = np.arange(1, steps // 2)
+        plans = np.full((1 + levels.size * holds.size, steps), target_c)
+        first = np.full(plans.shape[0], target_c)
+        row = 1
+        for level in levels:
+            for k in holds:
+                plans[row, :k] = level
+                first[row] = level
+                row += 1
+        air = self.loop.forecast(time_s, air_c, plans, PLAN_STEP_S)
+        band = PLAN_TOLERANCE * settle.device_tolerance_c
+        score = np.zeros(plans.shape[0])
+        for device_c, tau_s in states:
+            dev = device_forecast(device_c, tau_s, air_c, air, PLAN_STEP_S)
+            error = np.abs(dev - target_c)
+            bad = error > band
+            last_bad = np.where(bad.any(axis=1), steps - np.argmax(bad[:, ::-1], axis=1), 0)
+            never = bad[:, -1]  # not settled within the horizon: ranked behind, by how far off it ends
+            late = np.where(never, steps + error[:, -1] / band, last_bad)
+            score = np.maximum(score, late)
+        score = score + 1e-3 * np.abs(first - target_c) / max(settle.boost_max_c, 1e-9)  # ties: less boost
+        return float(first[int(np.argmin(score))])
 
 
 def soak(chamber: TemperatureChamber, target_c: float, settle: Settle, control: Control) -> list[str]:

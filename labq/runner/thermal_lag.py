@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -187,15 +188,23 @@ class LagModel:
 
 
 class RecordingChamber:
-    """A chamber whose every temperature reading is also added to an `AirHistory` (all else passes through)."""
+    """A chamber whose every temperature reading is also added to an `AirHistory`, and every reading and
+    set point to the air loop's model if one is given (`labq.runner.air_loop`); all else passes through."""
 
-    def __init__(self, chamber: object, air: AirHistory, now: Callable[[], float]) -> None:
-        self._chamber, self._air, self._now = chamber, air, now
+    def __init__(self, chamber: object, air: AirHistory, now: Callable[[], float], loop: Any = None) -> None:
+        self._chamber, self._air, self._now, self._loop = chamber, air, now, loop
 
     def read_temperature_c(self) -> float:
         value = self._chamber.read_temperature_c()  # type: ignore[attr-defined]
         self._air.add(self._now(), value)
+        if self._loop is not None:
+            self._loop.reading(self._now(), value)
         return value
+
+    def set_setpoint_c(self, temperature_c: float) -> None:
+        if self._loop is not None:
+            self._loop.command(self._now(), temperature_c)  # the controller ramps from here
+        self._chamber.set_setpoint_c(temperature_c)  # type: ignore[attr-defined]
 
     def __getattr__(self, name: str) -> object:
         return getattr(self._chamber, name)

@@ -30,7 +30,7 @@ duts = ["gyro1", "gyro2", "gyro3"]
 method = "ringdown"
 
 [setpoints]
-temperature_c = [22.0, 24.0]
+temperature_c = {temperatures}
 
 [settle]
 temperature_hold_s = 300
@@ -148,8 +148,14 @@ def test_points_go_together_only_at_one_temperature_each_on_its_own_probe():
 
 
 # ---- a run ----------------------------------------------------------------------------------------------
+# The chamber starts at 22 °C with the packages settled: twice the three DUTs at 22 °C (two groups), so
+# that sequential and parallel points see the same device temperature and Q can be compared.
+SETTLED = "[22.0, 22.0]"
+
+
 def _run(tmp_path: Path, parallel: bool, name: str, seed: int = 5, on_event=None):
-    proto = parse_protocol(PROTOCOL.format(parallel=str(parallel).lower()), f"{name}.toml")
+    text = PROTOCOL.format(parallel=str(parallel).lower(), temperatures=SETTLED)
+    proto = parse_protocol(text, f"{name}.toml")
     out = tmp_path / f"{name}.h5"
     summary = execute(prepare(proto, SIM, seed=seed), out, handle_signals=False, on_event=on_event)
     assert not summary.stopped and summary.failed == 0
@@ -172,8 +178,7 @@ def test_parallel_gives_the_same_q_as_sequential_in_less_lab_time(runs):
     p = parallel.points.set_index("index")
     assert list(s.index) == list(p.index) == list(range(6))
     assert (p["status"] == "ok").all(), p["reasons"].tolist()  # no link fault from the overlap
-    # Each against the simulation's truth during its own measurement (the points of a temperature are
-    # measured at other moments, so at slightly other device temperatures, than in a sequential run).
+    # each against the simulation's truth during its own measurement
     z = {}
     for name, run, points in (("sequential", sequential, s), ("parallel", parallel, p)):
         truth = np.array([run.truth(i)["q"] for i in points.index])
@@ -231,7 +236,7 @@ def test_kill_nine_then_resume_keeps_every_parallel_point_exactly_once(tmp_path)
 
     repo = Path(__file__).resolve().parent.parent
     protocol = tmp_path / "resume.toml"
-    protocol.write_text(PROTOCOL.format(parallel="true"))
+    protocol.write_text(PROTOCOL.format(parallel="true", temperatures="[22.0, 24.0]"))
     out = tmp_path / "run.h5"
     fresh = [str(protocol), "--out", str(out), "--seed", "5"]
 

@@ -47,9 +47,9 @@ PARALLEL = {"default": None, "on": True, "off": False}  # --parallel
 SEALING_PA = 10.0  # the bench's [duts.gyro*] sealing_pressure_pa
 
 
-def hidden_seeds(n: int) -> list[int]:
+def hidden_seeds(n: int, first: int = 0) -> list[int]:
     """Seeds nobody tuned for: from a hash, not the demo's 2018."""
-    return [int(hashlib.sha256(f"campaign-{k}".encode()).hexdigest()[:6], 16) for k in range(n)]
+    return [int(hashlib.sha256(f"campaign-{k}".encode()).hexdigest()[:6], 16) for k in range(first, first + n)]
 
 
 def protocol_text(mode: str, temperatures: int, parallel: bool | None = None) -> str:
@@ -152,6 +152,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--modes", nargs="+", default=list(MODES), choices=list(MODES))
     parser.add_argument("--seeds", type=int, default=1, help="how many hidden seeds")
+    parser.add_argument("--first-seed", type=int, default=0, help="start at this hidden seed (campaign-K)")
     parser.add_argument("--temperatures", type=int, default=11, help="stepped setpoints across -40..60 °C")
     parser.add_argument("--keep", type=Path, help="keep the run files in this folder")
     parser.add_argument(
@@ -168,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{'mode':<24} {'seed':>8} {'lab time':>10} {'pts/dev':>7} {'RMS err':>8} {'worst':>7} {'<0.3%':>6} "
         f"{'cover':>6} {'wall':>6}"
     )
-    for seed in hidden_seeds(args.seeds):
+    for seed in hidden_seeds(args.seeds, args.first_seed):
         for mode in args.modes:
             o = run_one(mode, seed, args.temperatures, folder, PARALLEL[args.parallel])
             outcomes.append(o)

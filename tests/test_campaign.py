@@ -146,6 +146,7 @@ def test_the_lag_is_learned_from_f0_against_the_air():
         ('settle = "device"', "device_tolerance_c = 0", "settle.device_tolerance_c"),
         ('settle = "device"', "device_lag_s = 0.1", "settle.device_lag_s"),
         ('settle = "device"', 'device_hold_s = "long"', "settle.device_hold_s"),
+        ('settle = "device"', 'boost = "bang"', "settle.boost"),
     ],
 )
 def test_bad_campaign_keys_are_one_line_exit_2(run_cli, tmp_path, head, settle, field):
@@ -161,3 +162,36 @@ def test_a_ramp_goes_one_way(run_cli, tmp_path):
     path.write_text(STEP.format(head='mode = "ramp"\nramp_c_per_min = 0.5', settle="", temperatures="[20, 30, 25]"))
     code, _, err = run_cli("run", path, "--dry-run")
     assert code == 2 and err.count("\n") == 1 and "setpoints.temperature_c" in err
+
+
+def test_the_air_loop_is_learned_from_the_set_points_and_readings():
+    """The chamber's air loop (sim: 1/ω = 60 s, ζ = 0.7, 3 °C/min) from a step and back, then its
+    forecast of the next minutes within 0.1 K (the air's slow fluctuation is 0.02 K)."""
+    from labq.sim_instruments.world.chamber import Chamber, ChamberParameters
+
+    from labq.runner.air_loop import AirLoop
+
+    chamber = Chamber(ChamberParameters(initial_c=22.0), np.random.default_rng(3))
+    loop = AirLoop(3.0 / 60.0)
+    t = 0.0
+    for setpoint, seconds in ((35.0, 400.0), (30.0, 400.0)):
+        loop.command(t, setpoint)
+        chamber.set_setpoint_c(setpoint)
+        end = t + seconds
+        while t < end:
+            loop.reading(t, chamber.air_temperature_c())
+            t += 10.0
+            chamber.advance(t)
+    best = loop.best()
+    assert 1.0 / loop.omega[best] == pytest.approx(60.0, rel=0.45) and 0.4 <= loop.zeta[best] <= 1.0
+    loop.command(t, 25.0)
+    chamber.set_setpoint_c(25.0)
+    air_now = chamber.air_temperature_c()
+    loop.reading(t, air_now)
+    forecast = loop.forecast(t, air_now, np.full((1, 30), 25.0), 10.0)[0]
+    actual = []
+    for _ in range(30):
+        t += 10.0
+        chamber.advance(t)
+        actual.append(chamber.air_temperature_c())
+    assert np.max(np.abs(forecast - np.array(actual))) < 0.1, np.max(np.abs(forecast - np.array(actual)))

@@ -268,3 +268,11 @@ def test_kill_nine_then_resume_keeps_every_parallel_point_exactly_once(tmp_path)
     for index in indices:
         assert run.fits(index)[0].q > 0 and run.point(index).status in ("ok", "flagged")
     assert kills >= 1
+
+
+def test_parallel_must_be_true_or_false(run_cli, tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text(PROTOCOL.format(parallel='"yes"', temperatures="[22.0]"))
+    code, _, err = run_cli("run", path, "--dry-run")
+    assert code == 2
+    assert err.count("\n") == 1 and "measure.parallel" in err, err

@@ -43,17 +43,21 @@ MODES = {
     "c": "device-aware settle",
     "d": "continuous ramp",
 }
+PARALLEL = {"default": None, "on": True, "off": False}  # --parallel
 SEALING_PA = 10.0  # the bench's [duts.gyro*] sealing_pressure_pa
 
 
-def hidden_seeds(n: int) -> list[int]:
+def hidden_seeds(n: int, first: int = 0) -> list[int]:
     """Seeds nobody tuned for: from a hash, not the demo's 2018."""
-    return [int(hashlib.sha256(f"campaign-{k}".encode()).hexdigest()[:6], 16) for k in range(n)]
+    return [int(hashlib.sha256(f"campaign-{k}".encode()).hexdigest()[:6], 16) for k in range(first, first + n)]
 
 
-def protocol_text(mode: str, temperatures: int, ramp_stop_c: float = 60.0) -> str:
+def protocol_text(mode: str, temperatures: int, parallel: bool | None = None, ramp_stop_c: float = 60.0) -> str:
     """The shipped protocol for `mode`, with `temperatures` stepped setpoints across -40..60 °C (a ramp:
-    its slots from -40 °C to `ramp_stop_c`, a shorter run for iteration)."""
+    its slots from -40 °C to `ramp_stop_c`, a shorter run for iteration).
+
+    `parallel` (`[measure] parallel`, the three DUTs of a temperature at once): None = on for (c) only,
+    so (a) and (b) stay the sequential campaigns they were."""
     name = "paper_2018_temperature_ramp" if mode == "d" else "paper_2018_temperature"
     text = builtin("protocol", name).read_text(encoding="utf-8")
     if mode == "d" and ramp_stop_c != 60.0:
@@ -69,6 +73,8 @@ def protocol_text(mode: str, temperatures: int, ramp_stop_c: float = 60.0) -> st
     if mode == "c":
         text = text.replace('on_fault = "continue"', 'on_fault = "continue"\nsettle = "device"')
         text = text.replace("[settle]", "[settle]\ndevice_tolerance_c = 0.05\ndevice_hold_s = 60\ndevice_lag_s = 300")
+    if (mode == "c") if parallel is None else parallel:
+        text = text.replace("[measure]", "[measure]\nparallel = true")
     return text
 
 
@@ -136,8 +142,10 @@ def evaluate(path: Path, mode: str, seed: int, wall_s: float) -> Outcome:
     )
 
 
-def run_one(mode: str, seed: int, temperatures: int, folder: Path, ramp_stop_c: float = 60.0) -> Outcome:
-    protocol = parse_protocol(protocol_text(mode, temperatures, ramp_stop_c), f"campaign_time:{mode}")
+def run_one(
+    mode: str, seed: int, temperatures: int, folder: Path, parallel: bool | None = None, ramp_stop_c: float = 60.0
+) -> Outcome:
+    protocol = parse_protocol(protocol_text(mode, temperatures, parallel, ramp_stop_c), f"campaign_time:{mode}")
     prepared = prepare(protocol, builtin("bench", "sim"), seed=seed)
     out = folder / f"{mode}_{seed}.h5"
     started = time.perf_counter()
@@ -149,9 +157,16 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--modes", nargs="+", default=list(MODES), choices=list(MODES))
     parser.add_argument("--seeds", type=int, default=1, help="how many hidden seeds")
+    parser.add_argument("--first-seed", type=int, default=0, help="start at this hidden seed (campaign-K)")
     parser.add_argument("--temperatures", type=int, default=11, help="stepped setpoints across -40..60 °C")
     parser.add_argument("--keep", type=Path, help="keep the run files in this folder")
     parser.add_argument("--ramp-stop", type=float, default=60.0, help="(d): ramp from -40 °C to this only")
+    parser.add_argument(
+        "--parallel",
+        choices=["default", "on", "off"],
+        default="default",
+        help="[measure] parallel: default = on for (c) only; on/off for every stepped mode",
+    )
     args = parser.parse_args(argv)
     folder = args.keep or Path(tempfile.mkdtemp(prefix="campaign_time_"))
     folder.mkdir(parents=True, exist_ok=True)
@@ -160,9 +175,9 @@ def main(argv: list[str] | None = None) -> int:
         f"{'mode':<24} {'seed':>8} {'lab time':>10} {'pts/dev':>7} {'RMS err':>8} {'worst':>7} {'<0.3%':>6} "
         f"{'cover':>6} {'wall':>6}"
     )
-    for seed in hidden_seeds(args.seeds):
+    for seed in hidden_seeds(args.seeds, args.first_seed):
         for mode in args.modes:
-            o = run_one(mode, seed, args.temperatures, folder, args.ramp_stop)
+            o = run_one(mode, seed, args.temperatures, folder, PARALLEL[args.parallel], args.ramp_stop)
             outcomes.append(o)
             print(
                 f"({mode}) {MODES[mode]:<20} {seed:>8} {o.lab_time_s / 3600:8.2f} h {o.points_per_device:7.1f} "

@@ -35,6 +35,8 @@ from labq.report.trends import TrendModel, condition_centred, fixed_effect_slope
 KINDS = ("extra_loss", "gas_scale", "temperature_trend", "pressure_shape", "amplitude_dependence", "gas_density")
 CALIBRATION_KINDS = ("extra_loss", "gas_scale")
 ALPHA = 0.01
+MAX_T_LEVELS = 8  # up to this many temperatures, a free loss per temperature; beyond, linear + quadratic in T
+KELVIN = 273.15
 _MIN_AIR_SHARE = 0.01  # below this everywhere the gas column is left out of the null
 # A gauge reading k·P and a gas scale 1/k together move a single-gap film's Q(P) exactly as a gap k × wider
 # does (Kn = λ/D ∝ 1/(P·D)): only the gauge's accuracy tells a wrong transition from a gauge error. 1σ of
@@ -122,6 +124,11 @@ class _Group:
         self.sigma_known = bool(known.any())
         self.weight = 1.0 / np.where(known, sig, np.median(sig[known])) if self.sigma_known else np.ones(len(rows))
         self.residual = np.log(self.q) - np.log(self.q_cal)
+        # the trend tests' residual, in 1/Q where losses add: u = 1 − q_cal/q = −q_cal·(1/q − 1/q_cal), so a
+        # column −q_cal·δ(1/Q) is exact, not a linearisation (an extra loss of 40 % of a plateau point's
+        # 1/Q is ln 1.4 = 0.34 in ln Q, not 0.4); σ(u) = (q_cal/q)·σ(ln q)
+        self.u = 1.0 - self.q_cal / self.q
+        self.u_weight = self.weight * self.q / self.q_cal
 
     # -- the calibration's own findings --------------------------------------------------------------
     def calibration_findings(self) -> list[Finding]:
@@ -159,16 +166,18 @@ class _Group:
             if gauge is not None:
                 cols["gauge"] = gauge
         families: dict[str, list[str]] = {}
-        t_levels = _levels(self.cmp.temperature_group_c[self.rows], 1.0)
+        t_group = self.cmp.temperature_group_c[self.rows]
+        t_levels = _levels(t_group, 1.0)
         if len(t_levels) >= 3 and np.ptp(self.t) >= 5.0:
             self.t_ref = float(np.average(self.t, weights=self.weight**2))
-            dt = (self.t - self.t_ref) / 10.0
-            cols["temperature_trend"] = -self.q_cal * dt
-            families["temperature"] = ["temperature_trend"]
-            if len(t_levels) >= 5:  # an activated or other curved loss, not only a linear one
-                cols["temperature_curvature"] = -self.q_cal * (dt * dt - np.mean(dt * dt))
-                families["temperature"].append("temperature_curvature")
-            sealed_levels = _levels(self.cmp.temperature_group_c[self.rows][self.sealed], 1.0)
+            families["temperature"] = self._temperature_columns(cols, t_group)
+            sealed_levels = _levels(t_group[self.sealed], 1.0)
+            if len(sealed_levels) >= 3 and "air" in cols:
+                # the null holds the sealed gas damping's own temperature law, known only to within the range
+                # of the gas mechanisms (_gas_t_law_prior): a film the device file lacks or mis-states follows T
+                # otherwise than the file's films, and that is neither a density change nor a loss's trend
+                t_k = self.t + KELVIN
+                cols["gas_t_law"] = -self.share_air * np.log(t_k / (self.t_ref + KELVIN)) * self.sealed
             if len(sealed_levels) >= 3 and "air" in cols and self._density_separable():
                 cols["gas_density"] = -self.share_air * (self.t - self.t_ref) / 10.0 * self.sealed
                 families["temperature"].append("gas_density")
@@ -193,6 +202,44 @@ class _Group:
                 families["amplitude_dependence"] = ["amplitude"]
         return cols, families
 
+    def _temperature_columns(self, cols: dict[str, np.ndarray], t_group: np.ndarray) -> list[str]:
+        """A loss depending on temperature, common to every point at a temperature (open and sealed alike).
+
+        With few temperature levels, one free extra loss per level (the first is the calibration's x): any
+        T-law, so that a curved loss (activated: ×9 over −40..60 °C) leaves nothing for the other families
+        to take up. With more levels than MAX_T_LEVELS, a linear and a quadratic term in T."""
+        labels = cluster(np.asarray(t_group, dtype=float), 1.0)
+        levels = np.unique(labels)
+        if len(levels) <= MAX_T_LEVELS:
+            names = []
+            for k in levels[1:]:
+                name = f"temperature_level_{int(k)}"
+                cols[name] = -self.q_cal * (labels == k)
+                names.append(name)
+            self.t_level_c = {f"temperature_level_{int(k)}": float(np.mean(t_group[labels == k])) for k in levels}
+            return names
+        dt = (self.t - self.t_ref) / 10.0
+        cols["temperature_trend"] = -self.q_cal * dt
+        cols["temperature_curvature"] = -self.q_cal * (dt * dt - np.mean(dt * dt))
+        return ["temperature_trend", "temperature_curvature"]
+
+    def _gas_t_law_prior(self) -> tuple[float, float]:
+        """Prior (mean, σ) of the sealed gas damping's T-exponent beyond the model's, e = d ln(1/Q_air)/d ln T.
+
+        At a fixed gas density every gas damping formula lies between a Stokes layer in the continuum
+        (√(μρ), ρ fixed: e = e_μ/2 ≈ 0.39) and a viscous film (μ: e = e_μ ≈ 0.79), the free-molecular
+        limits (n·√T: 0.5; μ/λ with a hard-sphere λ: e_μ) between them (docs/report.md#the-tests). The
+        prior is that interval's middle minus the model's own exponent, σ its half-width."""
+        t_k = self.t[self.sealed] + KELVIN
+        gas = self.model.gas
+        up, down = gas.viscosity_pa_s_at(t_k * 1.01), gas.viscosity_pa_s_at(t_k / 1.01)
+        e_mu = float(np.mean(np.log(up / down))) / (2.0 * math.log(1.01))  # d ln μ/d ln T, 0.79 for air at 0 °C
+        ln_t = np.log(t_k)
+        ln_air = np.log(self.inv_air[self.sealed])
+        e_model = float(np.polyfit(ln_t, ln_air, 1)[0]) if np.ptp(ln_t) > 0 else e_mu
+        self.gas_t_law = (e_mu, e_model)
+        return 0.75 * e_mu - e_model, 0.25 * e_mu
+
     def _density_separable(self) -> bool:
         """Whether a sealed gas density changing with T can be told from any other temperature trend: only
         with temperature points outside the sealed package (open, on the plateau or in gas) or sealed
@@ -209,6 +256,9 @@ class _Group:
         residuals: with unknown σ, of their own scatter."""
         unit = 1.0 if self.sigma_known else float(np.std(self.residual)) or 1.0
         priors = {"gauge": (0.0, GAUGE_PRIOR_SIGMA / unit), "bias": (0.0, BIAS_PRIOR_SIGMA / unit)}
+        if self.sealed.any() and np.ptp(self.t[self.sealed]) > 0:
+            mean, sigma = self._gas_t_law_prior()
+            priors["gas_t_law"] = (mean, sigma / unit)  # (the prior row is (b − mean)·unit/σ: see TrendModel)
         if self.sigma_known and self.cal is not None and "prior" in self.cal.sigma_from:
             priors["air"] = ((1.0 - self.s) / self.s / unit, AIR_PRIOR_SIGMA / self.s / unit)
         return priors
@@ -232,7 +282,7 @@ class _Group:
 
     def form_findings(self) -> tuple[list[Finding], list[FormTest]]:
         cols, families = self._columns()
-        model = TrendModel(self.residual, self.weight, cols, self._priors())
+        model = TrendModel(self.u, self.u_weight, cols, self._priors())
         everything = list(cols)
         full = model.fit(everything)
         findings, tests = [], []
@@ -293,8 +343,8 @@ class _Group:
         if both:
             ambiguity = (
                 "the data cannot tell a temperature-dependent loss from a sealed gas density changing with "
-                "temperature (outgassing or a getter): measure an open package, or a second sealing pressure, "
-                "over temperature"
+                "temperature (outgassing or a getter) or a gas film following T otherwise than the file's: "
+                "measure an open package in gas, or a second sealing pressure, over temperature"
             )
             return [Finding(self.device, self.mode, "temperature_trend", f"{trend}; {ambiguity}; {evidence}", p_family)]
         return [Finding(self.device, self.mode, "temperature_trend", f"{trend}; {evidence}", p_family)]
@@ -307,23 +357,41 @@ class _Group:
         )
 
     def _trend_text(self, coef: dict[str, float]) -> str:
-        slope = coef.get("temperature_trend", 0.0)  # extra 1/Q per 10 K
         lo, hi = self.t.min(), self.t.max()
+        if "temperature_trend" in coef:
+            slope = coef["temperature_trend"]  # extra 1/Q per 10 K
+            levels = ""
+        else:  # one extra 1/Q per temperature level, the first level's in x
+            t_k = np.array(list(self.t_level_c.values()))
+            extra = np.array([coef.get(k, 0.0) for k in self.t_level_c])
+            slope = float(np.polyfit(t_k / 10.0, extra, 1)[0])
+            steps = ", ".join(f"{e:+.2g} at {t:.0f} °C" for t, e in zip(t_k[1:], extra[1:], strict=True))
+            levels = f" (beyond the {t_k[0]:.0f} °C level's: {steps})"
         change = 100.0 * slope * (hi - lo) / 10.0 * float(np.median(self.q_cal))
         side = "rises" if slope > 0 else "falls"
         return (
             f"the loss {side} with temperature faster than the model's: an extra 1/Q of {slope:+.2g} per 10 K "
-            f"({change:+.1f} % of the loss over {lo:.0f}..{hi:.0f} °C); likely a temperature-dependent loss the "
-            "model lacks or mis-states (surface or defect loss, the tabulated TED's slope, anchor loss)"
+            f"on a straight line ({change:+.1f} % of the loss over {lo:.0f}..{hi:.0f} °C){levels}; likely a "
+            "temperature-dependent loss the model lacks or mis-states (surface or defect loss, the tabulated "
+            "TED's slope, anchor loss)"
         )
 
     def _density_text(self, coef: dict[str, float]) -> str:
         slope = coef.get("gas_density", 0.0)  # relative change of the gas damping per 10 K
         cause = "outgassing (density rises with T)" if slope > 0 else "getter sorption (density falls with T)"
-        return (
+        text = (
             f"the sealed package's gas damping changes by {100 * slope:+.2g} % per 10 K beyond the model's "
-            f"fixed-density gas: a gas density changing with temperature, e.g. {cause}, or gas surfaces whose "
-            "damping follows temperature otherwise than the device file's (a missing or mis-modelled film)"
+            f"fixed-density gas: a gas density changing with temperature, e.g. {cause}"
+        )
+        law = getattr(self, "gas_t_law", None)
+        if law is None:
+            return text + ", or gas surfaces whose damping follows temperature otherwise than the device file's"
+        e_mu, e_model = law
+        e_seen = e_model + coef.get("gas_t_law", 0.0) + slope * (self.t_ref + KELVIN) / 10.0
+        return text + (
+            f"; the sealed gas damping goes as T^{e_seen:.2f} (the model's T^{e_model:.2f}), outside what any gas "
+            f"film or face at a fixed density gives (T^{e_mu / 2:.2f} for a Stokes layer to T^{e_mu:.2f} for a "
+            "viscous film), so a missing or mis-modelled film does not explain it"
         )
 
     # -- pressure (the words: labq.report.shape) ------------------------------------------------------

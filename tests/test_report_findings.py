@@ -67,10 +67,27 @@ def test_each_deviation_alone_is_named_by_its_kind(device, deviation):
         hits += s.hit
         wrong.update(s.wrong)
     assert hits >= 19, (deviation, hits)
-    # an added squeeze film also changes how the sealed package's gas damping follows temperature (the
-    # open faces' Stokes layer weighs less): gas_density may rightly see that; nothing else may
-    allowed = {"gas_density"} if deviation == "squeeze_film" else set()
-    assert all(n <= 2 for k, n in wrong.items() if k not in allowed), (deviation, wrong)
+    assert all(n <= 2 for n in wrong.values()), (deviation, wrong)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("deviation", ["squeeze_film", "temperature_trend", "gas_density"])
+def test_at_the_simulated_labs_noise_a_film_or_a_loss_is_not_taken_for_a_gas_density(device, deviation):
+    # 0.1 % noise, as the simulated lab's ring-downs: an added squeeze film changes the sealed gas damping's
+    # T-law by ~1.5 % over −40..60 °C, which a null without the gas damping's own T-law named gas_density
+    # in 10 of 10 seeds; an activated loss (40 % of a plateau point's loss) in ln Q is not linear in 1/Q
+    expected = EXPECTED_KIND[deviation]
+    wrong = collections.Counter()
+    hits = 0
+    for seed in range(10):
+        findings = diagnose_synthetic(device, deviation, 700 + seed, noise=0.001)
+        s = score(findings, expected)
+        hits += s.hit
+        wrong.update(s.wrong)
+    assert hits == 10 and not wrong, (deviation, hits, wrong)
+    if deviation == "gas_density":
+        (density,) = [f for f in findings if f.kind == "gas_density"]
+        assert "outside what any gas film or face at a fixed density gives" in density.detail
 
 
 def test_a_sealed_sweep_alone_cannot_tell_gas_density_from_a_temperature_trend(device):

@@ -35,7 +35,7 @@ from labq.report.trends import TrendModel, condition_centred, fixed_effect_slope
 KINDS = ("extra_loss", "gas_scale", "temperature_trend", "pressure_shape", "amplitude_dependence", "gas_density")
 CALIBRATION_KINDS = ("extra_loss", "gas_scale")
 ALPHA = 0.01
-MAX_T_LEVELS = 8  # up to this many temperatures, a free loss per temperature; beyond, linear + quadratic in T
+MAX_T_LEVELS = 16  # up to this many temperatures, a free loss per temperature; beyond, a cubic in T
 KELVIN = 273.15
 _MIN_AIR_SHARE = 0.01  # below this everywhere the gas column is left out of the null
 # A gauge reading k·P and a gas scale 1/k together move a single-gap film's Q(P) exactly as a gap k × wider
@@ -207,7 +207,7 @@ class _Group:
 
         With few temperature levels, one free extra loss per level (the first is the calibration's x): any
         T-law, so that a curved loss (activated: ×9 over −40..60 °C) leaves nothing for the other families
-        to take up. With more levels than MAX_T_LEVELS, a linear and a quadratic term in T."""
+        to take up. With more levels than MAX_T_LEVELS (a ramp), a cubic in T."""
         labels = cluster(np.asarray(t_group, dtype=float), 1.0)
         levels = np.unique(labels)
         if len(levels) <= MAX_T_LEVELS:
@@ -221,7 +221,8 @@ class _Group:
         dt = (self.t - self.t_ref) / 10.0
         cols["temperature_trend"] = -self.q_cal * dt
         cols["temperature_curvature"] = -self.q_cal * (dt * dt - np.mean(dt * dt))
-        return ["temperature_trend", "temperature_curvature"]
+        cols["temperature_cubic"] = -self.q_cal * (dt**3 - np.mean(dt**3))
+        return ["temperature_trend", "temperature_curvature", "temperature_cubic"]
 
     def _gas_t_law_prior(self) -> tuple[float, float]:
         """Prior (mean, σ) of the sealed gas damping's T-exponent beyond the model's, e = d ln(1/Q_air)/d ln T.

@@ -126,7 +126,9 @@ def synthetic_table(
         )
         t_set, p_set, drive = (np.repeat(a, sweep.repeats) for a in (t_set, p_set, drive))
         t_true = t_set + rng.normal(0.0, 0.05, t_set.shape)
-        p_true = p_set * np.exp(rng.normal(0.0, 0.005, p_set.shape))
+        p_true = p_set * np.exp(rng.normal(0.0, 0.005, p_set.shape))  # the valve holds P to 0.5 %
+        if sweep.package == "sealed":  # a sealed package's gas does not change from point to point
+            p_true = np.full(p_set.shape, float(np.exp(np.mean(np.log(p_true)))))
         extra = np.full(t_true.shape, truth["extra_inverse_q"])
         if deviation == "temperature_trend":
             t_k = t_true + 273.15

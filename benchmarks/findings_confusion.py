@@ -20,13 +20,19 @@ kinds it names with p < 0.01 are counted per injected case (`confusion_table`).
 
     .venv/bin/python benchmarks/findings_confusion.py [--seeds 1 2] [--duts 2] [--cases none duffing]
         [--jobs 2] [--keep DIR]
+    .venv/bin/python benchmarks/findings_confusion.py --rescore DIR   # the findings of kept run files again
+    .venv/bin/python benchmarks/findings_confusion.py --synthetic 200 [--noise 0.01]  # labq.report.synthetic
 
 Prints the table, the expected kind per case, the hit rate and the wrong-kind rate; asserts nothing.
+`--rescore` reads the `CASE-SEED/` directories a `--keep` run left and scores them with the report code
+as it is now (the campaigns take minutes each; the findings seconds). `--synthetic N` scores N seeds
+(1000 …) per deviation of the synthetic tables of docs/report.md instead of simulated campaigns.
 """
 
 from __future__ import annotations
 
 import argparse
+import re
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -227,9 +233,18 @@ def main() -> None:
         metavar="KEY=VALUE",
         help="more [simulation.model_form] lines, e.g. temperature_loss_inverse_q=5e-7",
     )
+    ap.add_argument("--rescore", type=Path, default=None, help="score the CASE-SEED/ run files kept in DIR")
+    ap.add_argument("--synthetic", type=int, default=0, metavar="N", help="score N synthetic tables per deviation")
+    ap.add_argument("--noise", type=float, default=0.01, help="--synthetic: relative noise of Q")
+    ap.add_argument("--sealed-only", action="store_true", help="--synthetic: the sealed sweep alone")
     args = ap.parse_args()
 
-    from labq.report.scoring import confusion_table
+    if args.synthetic:
+        synthetic(args.synthetic, args.noise, args.sealed_only)
+        return
+    if args.rescore is not None:
+        rescore(args.rescore, args.cases, args.details)
+        return
 
     start = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
@@ -243,6 +258,54 @@ def main() -> None:
                 r = future.result()
                 results.append(r)
                 _print_trials(r, args.details)
+    summarise(results, args.cases)
+    print(f"wall time {time.perf_counter() - start:.0f} s ({len(results)} campaigns, --jobs {args.jobs})")
+
+
+def rescore(root: Path, cases: list[str], details: bool) -> None:
+    """The findings of the run files a `--keep` run left under `root`, with the report code as it is now."""
+    from labq.report.scoring import findings_of, named_kinds
+
+    results = []
+    for d in sorted(root.iterdir()):
+        case, _, seed = d.name.rpartition("-")
+        runs = [d / f"{name}.h5" for name in PROTOCOLS]
+        if case not in cases or not all(r.exists() for r in runs):
+            continue
+        findings = findings_of(runs)
+        duts = re.findall(r"^\[duts\.(\w+)\]", (d / "bench_sealed.toml").read_text(encoding="utf-8"), re.M)
+        named = {dut: sorted(named_kinds(findings, device=dut)) for dut in duts}
+        r = {"case": case, "seed": int(seed), "named": named, "findings": findings, "wall_s": 0.0}
+        results.append(r)
+        _print_trials(r, details)
+    summarise(results, cases)
+
+
+def synthetic(n: int, noise: float, sealed_only: bool) -> None:
+    """The confusion table of labq.report.synthetic's tables (seeds 1000 … 1000 + n − 1)."""
+    from labq.model import load_device
+    from labq.report.scoring import confusion_table, named_kinds
+    from labq.report.synthetic import DEVIATIONS, EXPECTED_KIND, SEALED_ONLY_DESIGN, diagnose_synthetic
+
+    device = load_device(DEVICE)
+    kwargs: dict[str, Any] = {"noise": noise}
+    if sealed_only:
+        kwargs["design"] = SEALED_ONLY_DESIGN
+    outcomes: dict[str | None, list[set[str]]] = {}
+    start = time.perf_counter()
+    for deviation in DEVIATIONS:
+        label = deviation if deviation != "squeeze_film" else f"squeeze_film → {EXPECTED_KIND[deviation]}"
+        outcomes[label] = [named_kinds(diagnose_synthetic(device, deviation, 1000 + s, **kwargs)) for s in range(n)]
+    print(confusion_table(outcomes))
+    print(
+        f"{n} seeds per row, noise {noise:g}{', sealed sweep alone' if sealed_only else ''}; "
+        f"{time.perf_counter() - start:.0f} s"
+    )
+
+
+def summarise(results: list[dict[str, Any]], cases: list[str]) -> None:
+    from labq.report.scoring import confusion_table
+
     outcomes: dict[str | None, list[set[str]]] = {}
     hits = total = wrong = 0
     for r in sorted(results, key=lambda r: (list(CASES).index(r["case"]), r["seed"])):
@@ -255,9 +318,8 @@ def main() -> None:
     print()
     print(confusion_table(outcomes))
     print()
-    print("expected: " + "; ".join(f"{c} -> {CASES[c][1] or 'only extra_loss/gas_scale'}" for c in args.cases))
+    print("expected: " + "; ".join(f"{c} -> {CASES[c][1] or 'only extra_loss/gas_scale'}" for c in cases))
     print(f"trials {total}: right kind named {hits}/{total}; a wrong model-form kind named in {wrong}/{total}")
-    print(f"wall time {time.perf_counter() - start:.0f} s ({len(results)} campaigns, --jobs {args.jobs})")
 
 
 if __name__ == "__main__":

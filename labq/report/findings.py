@@ -35,8 +35,9 @@ from labq.report.trends import TrendModel, condition_centred, fixed_effect_slope
 KINDS = ("extra_loss", "gas_scale", "temperature_trend", "pressure_shape", "amplitude_dependence", "gas_density")
 CALIBRATION_KINDS = ("extra_loss", "gas_scale")
 ALPHA = 0.01
-MAX_T_LEVELS = 16  # up to this many temperatures, a free loss per temperature; beyond, a cubic in T
+MAX_T_LEVELS = 16  # up to this many temperatures, the null of the non-temperature tests has a loss per level
 KELVIN = 273.15
+MIN_SOURCE_POINTS = 6  # a source's own noise scale is read from this many points or more
 _MIN_AIR_SHARE = 0.01  # below this everywhere the gas column is left out of the null
 # A gauge reading k·P and a gas scale 1/k together move a single-gap film's Q(P) exactly as a gap k × wider
 # does (Kn = λ/D ∝ 1/(P·D)): only the gauge's accuracy tells a wrong transition from a gauge error. 1σ of
@@ -205,24 +206,27 @@ class _Group:
     def _temperature_columns(self, cols: dict[str, np.ndarray], t_group: np.ndarray) -> list[str]:
         """A loss depending on temperature, common to every point at a temperature (open and sealed alike).
 
-        With few temperature levels, one free extra loss per level (the first is the calibration's x): any
-        T-law, so that a curved loss (activated: ×9 over −40..60 °C) leaves nothing for the other families
-        to take up. With more levels than MAX_T_LEVELS (a ramp), a cubic in T."""
+        Two forms. The `temperature_trend` test is of a smooth law, −Q·ΔT and (five or more temperatures)
+        −Q·ΔT²: a physical loss is smooth in T, a bias of the Q estimates at one temperature (a drift during
+        a ring-down) is not. The other tests' null holds any law: with up to MAX_T_LEVELS temperatures one
+        free extra loss per level (the first is the calibration's x, `self.level_names`), so that a curved
+        loss (activated: ×9 over −40..60 °C, which ΔT² misses by ~1 % of a plateau point's Q) leaves nothing
+        for the gas-density or the pressure-shape columns to take up."""
+        dt = (self.t - self.t_ref) / 10.0
+        cols["temperature_trend"] = -self.q_cal * dt
+        smooth = ["temperature_trend"]
         labels = cluster(np.asarray(t_group, dtype=float), 1.0)
         levels = np.unique(labels)
+        if len(levels) >= 5:  # an activated or other curved loss, not only a linear one
+            cols["temperature_curvature"] = -self.q_cal * (dt * dt - np.mean(dt * dt))
+            smooth.append("temperature_curvature")
+        self.level_names: list[str] = []
         if len(levels) <= MAX_T_LEVELS:
-            names = []
             for k in levels[1:]:
                 name = f"temperature_level_{int(k)}"
                 cols[name] = -self.q_cal * (labels == k)
-                names.append(name)
-            self.t_level_c = {f"temperature_level_{int(k)}": float(np.mean(t_group[labels == k])) for k in levels}
-            return names
-        dt = (self.t - self.t_ref) / 10.0
-        cols["temperature_trend"] = -self.q_cal * dt
-        cols["temperature_curvature"] = -self.q_cal * (dt * dt - np.mean(dt * dt))
-        cols["temperature_cubic"] = -self.q_cal * (dt**3 - np.mean(dt**3))
-        return ["temperature_trend", "temperature_curvature", "temperature_cubic"]
+                self.level_names.append(name)
+        return smooth
 
     def _gas_t_law_prior(self) -> tuple[float, float]:
         """Prior (mean, σ) of the sealed gas damping's T-exponent beyond the model's, e = d ln(1/Q_air)/d ln T.
@@ -250,6 +254,30 @@ class _Group:
         if len(open_t) >= 2 and np.ptp(self.t[~self.sealed]) >= 5.0:
             return True
         return len(_levels(np.log(self.p[self.sealed]), math.log1p(0.15))) >= 2
+
+    def _noise_scales(self, cols: dict[str, np.ndarray]) -> np.ndarray:
+        """Per source (run file or CSV) the ratio of its points' scatter to their stated σ (Birge ratio).
+
+        The stated σ of a ring-down and of a swept line's fit are not equally right (on the simulated lab the
+        pressure sweep's points scatter 1.5–2× their σ, the sealed ones about 1×): the F-tests cancel one
+        common error in σ, not one per source, and a pressure sweep's understated σ would be taken for a
+        pressure shape. The ratio is read from the residuals about every column at once (each source's share
+        of the residual dof in proportion to its points), from sources of at least MIN_SOURCE_POINTS."""
+        x = np.column_stack([cols[k] for k in cols]) * self.u_weight[:, None]
+        y = self.u * self.u_weight
+        coef, *_ = np.linalg.lstsq(x, y, rcond=None)
+        r = y - x @ coef
+        n, rank = len(y), int(np.linalg.matrix_rank(x))
+        scales = np.ones(n)
+        if n - rank < MIN_SOURCE_POINTS:
+            return scales
+        source = np.asarray(self.cmp.table.source[self.rows]).astype(str)
+        for name in np.unique(source):
+            sel = source == name
+            if sel.sum() >= MIN_SOURCE_POINTS:
+                dof = sel.sum() * (n - rank) / n
+                scales[sel] = max(1.0, math.sqrt(float(r[sel] @ r[sel]) / dof))
+        return scales
 
     def _priors(self) -> dict[str, tuple[float, float]]:
         """The null's nuisances as far as they are known: the gas scale to the calibration's prior (about 1,
@@ -283,26 +311,34 @@ class _Group:
 
     def form_findings(self) -> tuple[list[Finding], list[FormTest]]:
         cols, families = self._columns()
+        if self.sigma_known:
+            self.u_weight = self.u_weight / self._noise_scales(cols)
         model = TrendModel(self.u, self.u_weight, cols, self._priors())
-        everything = list(cols)
-        full = model.fit(everything)
+        levels = getattr(self, "level_names", [])
+        smooth = [k for k in families.get("temperature", []) if k != "gas_density"]
+        # the temperature tests with a smooth T-law in the model; the others with any T-law in their null
+        with_smooth = [k for k in cols if k not in levels]
+        with_levels = [k for k in cols if k not in smooth] if levels else with_smooth
+        full = model.fit(with_smooth)
         findings, tests = [], []
 
-        def record(kind: str, group: list[str]) -> float | None:
+        def record(kind: str, group: list[str], everything: list[str]) -> float | None:
             test = model.partial(group, everything)
             tests.append(FormTest(self.device, self.mode, kind, test.p_value, (test.df_num, test.df_den), model.n))
             return test.p_value
 
         if "temperature" in families:
-            p_family = record("temperature", families["temperature"])
+            p_family = record("temperature", families["temperature"], with_smooth)
             p_trend = p_density = None
+            coef = full.coefficients
             if "gas_density" in families["temperature"]:
-                p_trend = record("temperature_trend", [k for k in families["temperature"] if k != "gas_density"])
-                p_density = record("gas_density", ["gas_density"])
-            findings += self._temperature(full.coefficients, p_family, p_trend, p_density)
+                p_trend = record("temperature_trend", smooth, with_smooth)
+                p_density = record("gas_density", ["gas_density"], with_levels)
+                coef = {**coef, "gas_density": model.fit(with_levels).coefficients["gas_density"]}
+            findings += self._temperature(coef, p_family, p_trend, p_density)
         p_shape = None
         if "pressure_shape" in families:
-            p_shape = record("pressure_shape", families["pressure_shape"])
+            p_shape = record("pressure_shape", families["pressure_shape"], with_levels)
             if p_shape is not None and p_shape < ALPHA:
                 findings.append(self._pressure_finding(p_shape))
         if p_shape is None:
@@ -310,7 +346,7 @@ class _Group:
             if untestable is not None:
                 findings.append(untestable)
         if "amplitude_dependence" in families:
-            p_q = record("amplitude_dependence", ["amplitude"])
+            p_q = record("amplitude_dependence", ["amplitude"], with_levels)
             findings += self._amplitude(full.coefficients, p_q, tests)
         return findings, tests
 
@@ -358,23 +394,14 @@ class _Group:
         )
 
     def _trend_text(self, coef: dict[str, float]) -> str:
+        slope = coef.get("temperature_trend", 0.0)  # extra 1/Q per 10 K
         lo, hi = self.t.min(), self.t.max()
-        if "temperature_trend" in coef:
-            slope = coef["temperature_trend"]  # extra 1/Q per 10 K
-            levels = ""
-        else:  # one extra 1/Q per temperature level, the first level's in x
-            t_k = np.array(list(self.t_level_c.values()))
-            extra = np.array([coef.get(k, 0.0) for k in self.t_level_c])
-            slope = float(np.polyfit(t_k / 10.0, extra, 1)[0])
-            steps = ", ".join(f"{e:+.2g} at {t:.0f} °C" for t, e in zip(t_k[1:], extra[1:], strict=True))
-            levels = f" (beyond the {t_k[0]:.0f} °C level's: {steps})"
         change = 100.0 * slope * (hi - lo) / 10.0 * float(np.median(self.q_cal))
         side = "rises" if slope > 0 else "falls"
         return (
             f"the loss {side} with temperature faster than the model's: an extra 1/Q of {slope:+.2g} per 10 K "
-            f"on a straight line ({change:+.1f} % of the loss over {lo:.0f}..{hi:.0f} °C){levels}; likely a "
-            "temperature-dependent loss the model lacks or mis-states (surface or defect loss, the tabulated "
-            "TED's slope, anchor loss)"
+            f"({change:+.1f} % of the loss over {lo:.0f}..{hi:.0f} °C); likely a temperature-dependent loss the "
+            "model lacks or mis-states (surface or defect loss, the tabulated TED's slope, anchor loss)"
         )
 
     def _density_text(self, coef: dict[str, float]) -> str:

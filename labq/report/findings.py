@@ -11,6 +11,12 @@ model-form ones, each a family of columns added to the calibration's in labq.rep
     pressure_shape        −share_air·ℓ, −share_air·ℓ²   ℓ = ln(P/P̄): the gas damping's shape in P
     amplitude_dependence  ln(drive) within a condition  Q (and f0) moving with the drive level
 
+on the residual u = 1 − q_cal/q (exact for added losses). The null of gas_density, pressure_shape and
+amplitude_dependence holds a free loss per temperature level (any T-law, the same open and sealed), and
+every null the sealed gas damping's own T-law to within what a gas film at a fixed density can do
+(between T^(e_μ/2) and T^e_μ): a film the device file lacks is then not taken for a density change.
+Each source's σ is scaled by its Birge ratio where that is above 1 (docs/report.md#the-tests).
+
 A finding is listed when its p < ALPHA, or, without a p-value, when the data show the effect but leave no
 degree of freedom to test it (the detail says so and what would make it testable). temperature_trend and
 gas_density are one family: its p decides, and gas_density is named only when the partial test of the
@@ -334,7 +340,8 @@ class _Group:
             if "gas_density" in families["temperature"]:
                 p_trend = record("temperature_trend", smooth, with_smooth)
                 p_density = record("gas_density", ["gas_density"], with_levels)
-                coef = {**coef, "gas_density": model.fit(with_levels).coefficients["gas_density"]}
+                density = model.fit(with_levels).coefficients  # the density as its test reads it
+                coef = {**coef, "gas_density": density["gas_density"], "gas_t_law": density.get("gas_t_law", 0.0)}
             findings += self._temperature(coef, p_family, p_trend, p_density)
         p_shape = None
         if "pressure_shape" in families:

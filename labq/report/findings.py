@@ -15,7 +15,7 @@ on the residual u = 1 − q_cal/q (exact for added losses). The null of gas_dens
 amplitude_dependence holds a free loss per temperature level (any T-law, the same open and sealed), and
 every null the sealed gas damping's own T-law to within what a gas film at a fixed density can do
 (between T^(e_μ/2) and T^e_μ): a film the device file lacks is then not taken for a density change.
-Each source's σ is scaled by its Birge ratio where that is above 1 (docs/report.md#the-tests).
+Each source's σ gets the noise floor its residuals show (docs/report.md#the-tests).
 
 A finding is listed when its p < ALPHA, or, without a p-value, when the data show the effect but leave no
 degree of freedom to test it (the detail says so and what would make it testable). temperature_trend and
@@ -43,7 +43,7 @@ CALIBRATION_KINDS = ("extra_loss", "gas_scale")
 ALPHA = 0.01
 MAX_T_LEVELS = 16  # up to this many temperatures, the null of the non-temperature tests has a loss per level
 KELVIN = 273.15
-MIN_SOURCE_POINTS = 6  # a source's own noise scale is read from this many points or more
+MIN_SOURCE_POINTS = 6  # a source's own noise floor is read from this many points or more
 _MIN_AIR_SHARE = 0.01  # below this everywhere the gas column is left out of the null
 # A gauge reading k·P and a gas scale 1/k together move a single-gap film's Q(P) exactly as a gap k × wider
 # does (Kn = λ/D ∝ 1/(P·D)): only the gauge's accuracy tells a wrong transition from a gauge error. 1σ of
@@ -261,29 +261,37 @@ class _Group:
             return True
         return len(_levels(np.log(self.p[self.sealed]), math.log1p(0.15))) >= 2
 
-    def _noise_scales(self, cols: dict[str, np.ndarray]) -> np.ndarray:
-        """Per source (run file or CSV) the ratio of its points' scatter to their stated σ (Birge ratio).
+    def _noise_floor_weights(self, cols: dict[str, np.ndarray]) -> np.ndarray:
+        """The weights 1/√(σ² + τ²) with τ per source (run file or CSV): the scatter its stated σ misses.
 
-        The stated σ of a ring-down and of a swept line's fit are not equally right (on the simulated lab the
-        pressure sweep's points scatter 1.5–2× their σ, the sealed ones about 1×): the F-tests cancel one
-        common error in σ, not one per source, and a pressure sweep's understated σ would be taken for a
-        pressure shape. The ratio is read from the residuals about every column at once (each source's share
-        of the residual dof in proportion to its points), from sources of at least MIN_SOURCE_POINTS."""
-        x = np.column_stack([cols[k] for k in cols]) * self.u_weight[:, None]
-        y = self.u * self.u_weight
-        coef, *_ = np.linalg.lstsq(x, y, rcond=None)
-        r = y - x @ coef
-        n, rank = len(y), int(np.linalg.matrix_rank(x))
-        scales = np.ones(n)
+        A fit's σ is its white-noise part; a drift during a ring-down, a line-shape or an estimator bias add
+        a floor that does not shrink with the drive level (on the simulated lab the 1 V ring-downs scatter
+        3–4× their σ of ~0.01 %, the 0.25 V ones about 1×; the pressure sweep's fits 1.4–2.8×). The F-tests
+        cancel one common error in σ, not one per point, and a few over-weighted points would be taken for
+        a temperature trend or a pressure shape. τ solves Σ r²/(σ² + τ²) = dof of the source (its share of
+        the residual dof in proportion to its points), r the residuals about every column at once, from
+        sources of at least MIN_SOURCE_POINTS; τ = 0 where the stated σ already covers the scatter."""
+        w = self.u_weight
+        x = np.column_stack([cols[k] for k in cols]) * w[:, None]
+        coef, *_ = np.linalg.lstsq(x, self.u * w, rcond=None)
+        r = self.u - (x @ coef) / w
+        var = 1.0 / w**2
+        n, rank = len(r), int(np.linalg.matrix_rank(x))
         if n - rank < MIN_SOURCE_POINTS:
-            return scales
+            return w
+        floor = np.zeros(n)
         source = np.asarray(self.cmp.table.source[self.rows]).astype(str)
         for name in np.unique(source):
             sel = source == name
-            if sel.sum() >= MIN_SOURCE_POINTS:
-                dof = sel.sum() * (n - rank) / n
-                scales[sel] = max(1.0, math.sqrt(float(r[sel] @ r[sel]) / dof))
-        return scales
+            dof = sel.sum() * (n - rank) / n
+            if sel.sum() < MIN_SOURCE_POINTS or np.sum(r[sel] ** 2 / var[sel]) <= dof:
+                continue
+            lo, hi = 0.0, float(np.max(np.abs(r[sel])))
+            for _ in range(60):  # Σ r²/(σ² + τ²) falls with τ: bisect
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if np.sum(r[sel] ** 2 / (var[sel] + mid * mid)) > dof else (lo, mid)
+            floor[sel] = hi
+        return 1.0 / np.sqrt(var + floor**2)
 
     def _priors(self) -> dict[str, tuple[float, float]]:
         """The null's nuisances as far as they are known: the gas scale to the calibration's prior (about 1,
@@ -318,7 +326,7 @@ class _Group:
     def form_findings(self) -> tuple[list[Finding], list[FormTest]]:
         cols, families = self._columns()
         if self.sigma_known:
-            self.u_weight = self.u_weight / self._noise_scales(cols)
+            self.u_weight = self._noise_floor_weights(cols)
         model = TrendModel(self.u, self.u_weight, cols, self._priors())
         levels = getattr(self, "level_names", [])
         smooth = [k for k in families.get("temperature", []) if k != "gas_density"]

@@ -11,6 +11,12 @@ model-form ones, each a family of columns added to the calibration's in labq.rep
     pressure_shape        −share_air·ℓ, −share_air·ℓ²   ℓ = ln(P/P̄): the gas damping's shape in P
     amplitude_dependence  ln(drive) within a condition  Q (and f0) moving with the drive level
 
+on the residual u = 1 − q_cal/q (exact for added losses). The null of gas_density, pressure_shape and
+amplitude_dependence holds a free loss per temperature level (any T-law, the same open and sealed), and
+every null the sealed gas damping's own T-law to within what a gas film at a fixed density can do
+(between T^(e_μ/2) and T^e_μ): a film the device file lacks is then not taken for a density change.
+Each source's σ gets the noise floor its residuals show (docs/report.md#the-tests).
+
 A finding is listed when its p < ALPHA, or, without a p-value, when the data show the effect but leave no
 degree of freedom to test it (the detail says so and what would make it testable). temperature_trend and
 gas_density are one family: its p decides, and gas_density is named only when the partial test of the
@@ -35,6 +41,9 @@ from labq.report.trends import TrendModel, condition_centred, fixed_effect_slope
 KINDS = ("extra_loss", "gas_scale", "temperature_trend", "pressure_shape", "amplitude_dependence", "gas_density")
 CALIBRATION_KINDS = ("extra_loss", "gas_scale")
 ALPHA = 0.01
+MAX_T_LEVELS = 16  # up to this many temperatures, the null of the non-temperature tests has a loss per level
+KELVIN = 273.15
+MIN_SOURCE_POINTS = 6  # a source's own noise floor is read from this many points or more
 _MIN_AIR_SHARE = 0.01  # below this everywhere the gas column is left out of the null
 # A gauge reading k·P and a gas scale 1/k together move a single-gap film's Q(P) exactly as a gap k × wider
 # does (Kn = λ/D ∝ 1/(P·D)): only the gauge's accuracy tells a wrong transition from a gauge error. 1σ of
@@ -122,6 +131,11 @@ class _Group:
         self.sigma_known = bool(known.any())
         self.weight = 1.0 / np.where(known, sig, np.median(sig[known])) if self.sigma_known else np.ones(len(rows))
         self.residual = np.log(self.q) - np.log(self.q_cal)
+        # the trend tests' residual, in 1/Q where losses add: u = 1 − q_cal/q = −q_cal·(1/q − 1/q_cal), so a
+        # column −q_cal·δ(1/Q) is exact, not a linearisation (an extra loss of 40 % of a plateau point's
+        # 1/Q is ln 1.4 = 0.34 in ln Q, not 0.4); σ(u) = (q_cal/q)·σ(ln q)
+        self.u = 1.0 - self.q_cal / self.q
+        self.u_weight = self.weight * self.q / self.q_cal
 
     # -- the calibration's own findings --------------------------------------------------------------
     def calibration_findings(self) -> list[Finding]:
@@ -159,16 +173,18 @@ class _Group:
             if gauge is not None:
                 cols["gauge"] = gauge
         families: dict[str, list[str]] = {}
-        t_levels = _levels(self.cmp.temperature_group_c[self.rows], 1.0)
+        t_group = self.cmp.temperature_group_c[self.rows]
+        t_levels = _levels(t_group, 1.0)
         if len(t_levels) >= 3 and np.ptp(self.t) >= 5.0:
             self.t_ref = float(np.average(self.t, weights=self.weight**2))
-            dt = (self.t - self.t_ref) / 10.0
-            cols["temperature_trend"] = -self.q_cal * dt
-            families["temperature"] = ["temperature_trend"]
-            if len(t_levels) >= 5:  # an activated or other curved loss, not only a linear one
-                cols["temperature_curvature"] = -self.q_cal * (dt * dt - np.mean(dt * dt))
-                families["temperature"].append("temperature_curvature")
-            sealed_levels = _levels(self.cmp.temperature_group_c[self.rows][self.sealed], 1.0)
+            families["temperature"] = self._temperature_columns(cols, t_group)
+            sealed_levels = _levels(t_group[self.sealed], 1.0)
+            if len(sealed_levels) >= 3 and "air" in cols:
+                # the null holds the sealed gas damping's own temperature law, known only to within the range
+                # of the gas mechanisms (_gas_t_law_prior): a film the device file lacks or mis-states follows T
+                # otherwise than the file's films, and that is neither a density change nor a loss's trend
+                t_k = self.t + KELVIN
+                cols["gas_t_law"] = -self.share_air * np.log(t_k / (self.t_ref + KELVIN)) * self.sealed
             if len(sealed_levels) >= 3 and "air" in cols and self._density_separable():
                 cols["gas_density"] = -self.share_air * (self.t - self.t_ref) / 10.0 * self.sealed
                 families["temperature"].append("gas_density")
@@ -193,6 +209,48 @@ class _Group:
                 families["amplitude_dependence"] = ["amplitude"]
         return cols, families
 
+    def _temperature_columns(self, cols: dict[str, np.ndarray], t_group: np.ndarray) -> list[str]:
+        """A loss depending on temperature, common to every point at a temperature (open and sealed alike).
+
+        Two forms. The `temperature_trend` test is of a smooth law, −Q·ΔT and (five or more temperatures)
+        −Q·ΔT²: a physical loss is smooth in T, a bias of the Q estimates at one temperature (a drift during
+        a ring-down) is not. The other tests' null holds any law: with up to MAX_T_LEVELS temperatures one
+        free extra loss per level (the first is the calibration's x, `self.level_names`), so that a curved
+        loss (activated: ×9 over −40..60 °C, which ΔT² misses by ~1 % of a plateau point's Q) leaves nothing
+        for the gas-density or the pressure-shape columns to take up."""
+        dt = (self.t - self.t_ref) / 10.0
+        cols["temperature_trend"] = -self.q_cal * dt
+        smooth = ["temperature_trend"]
+        labels = cluster(np.asarray(t_group, dtype=float), 1.0)
+        levels = np.unique(labels)
+        if len(levels) >= 5:  # an activated or other curved loss, not only a linear one
+            cols["temperature_curvature"] = -self.q_cal * (dt * dt - np.mean(dt * dt))
+            smooth.append("temperature_curvature")
+        self.level_names: list[str] = []
+        if len(levels) <= MAX_T_LEVELS:
+            for k in levels[1:]:
+                name = f"temperature_level_{int(k)}"
+                cols[name] = -self.q_cal * (labels == k)
+                self.level_names.append(name)
+        return smooth
+
+    def _gas_t_law_prior(self) -> tuple[float, float]:
+        """Prior (mean, σ) of the sealed gas damping's T-exponent beyond the model's, e = d ln(1/Q_air)/d ln T.
+
+        At a fixed gas density every gas damping formula lies between a Stokes layer in the continuum
+        (√(μρ), ρ fixed: e = e_μ/2 ≈ 0.39) and a viscous film (μ: e = e_μ ≈ 0.79), the free-molecular
+        limits (n·√T: 0.5; μ/λ with a hard-sphere λ: e_μ) between them (docs/report.md#the-tests). The
+        prior is that interval's middle minus the model's own exponent, σ its half-width."""
+        t_k = self.t[self.sealed] + KELVIN
+        gas = self.model.gas
+        up, down = gas.viscosity_pa_s_at(t_k * 1.01), gas.viscosity_pa_s_at(t_k / 1.01)
+        e_mu = float(np.mean(np.log(up / down))) / (2.0 * math.log(1.01))  # d ln μ/d ln T, 0.79 for air at 0 °C
+        ln_t = np.log(t_k)
+        ln_air = np.log(self.inv_air[self.sealed])
+        e_model = float(np.polyfit(ln_t, ln_air, 1)[0]) if np.ptp(ln_t) > 0 else e_mu
+        self.gas_t_law = (e_mu, e_model)
+        return 0.75 * e_mu - e_model, 0.25 * e_mu
+
     def _density_separable(self) -> bool:
         """Whether a sealed gas density changing with T can be told from any other temperature trend: only
         with temperature points outside the sealed package (open, on the plateau or in gas) or sealed
@@ -203,12 +261,47 @@ class _Group:
             return True
         return len(_levels(np.log(self.p[self.sealed]), math.log1p(0.15))) >= 2
 
+    def _noise_floor_weights(self, cols: dict[str, np.ndarray]) -> np.ndarray:
+        """The weights 1/√(σ² + τ²) with τ per source (run file or CSV): the scatter its stated σ misses.
+
+        A fit's σ is its white-noise part; a drift during a ring-down, a line-shape or an estimator bias add
+        a floor that does not shrink with the drive level (on the simulated lab the 1 V ring-downs scatter
+        3–4× their σ of ~0.01 %, the 0.25 V ones about 1×; the pressure sweep's fits 1.4–2.8×). The F-tests
+        cancel one common error in σ, not one per point, and a few over-weighted points would be taken for
+        a temperature trend or a pressure shape. τ solves Σ r²/(σ² + τ²) = dof of the source (its share of
+        the residual dof in proportion to its points), r the residuals about every column at once, from
+        sources of at least MIN_SOURCE_POINTS; τ = 0 where the stated σ already covers the scatter."""
+        w = self.u_weight
+        x = np.column_stack([cols[k] for k in cols]) * w[:, None]
+        coef, *_ = np.linalg.lstsq(x, self.u * w, rcond=None)
+        r = self.u - (x @ coef) / w
+        var = 1.0 / w**2
+        n, rank = len(r), int(np.linalg.matrix_rank(x))
+        if n - rank < MIN_SOURCE_POINTS:
+            return w
+        floor = np.zeros(n)
+        source = np.asarray(self.cmp.table.source[self.rows]).astype(str)
+        for name in np.unique(source):
+            sel = source == name
+            dof = sel.sum() * (n - rank) / n
+            if sel.sum() < MIN_SOURCE_POINTS or np.sum(r[sel] ** 2 / var[sel]) <= dof:
+                continue
+            lo, hi = 0.0, float(np.max(np.abs(r[sel])))
+            for _ in range(60):  # Σ r²/(σ² + τ²) falls with τ: bisect
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if np.sum(r[sel] ** 2 / (var[sel] + mid * mid)) > dof else (lo, mid)
+            floor[sel] = hi
+        return 1.0 / np.sqrt(var + floor**2)
+
     def _priors(self) -> dict[str, tuple[float, float]]:
         """The null's nuisances as far as they are known: the gas scale to the calibration's prior (about 1,
         from the calibrated s), the gauge and a common Q bias to their accuracy. In units of the weighted
         residuals: with unknown σ, of their own scatter."""
         unit = 1.0 if self.sigma_known else float(np.std(self.residual)) or 1.0
         priors = {"gauge": (0.0, GAUGE_PRIOR_SIGMA / unit), "bias": (0.0, BIAS_PRIOR_SIGMA / unit)}
+        if self.sealed.any() and np.ptp(self.t[self.sealed]) > 0:
+            mean, sigma = self._gas_t_law_prior()
+            priors["gas_t_law"] = (mean, sigma / unit)  # (the prior row is (b − mean)·unit/σ: see TrendModel)
         if self.sigma_known and self.cal is not None and "prior" in self.cal.sigma_from:
             priors["air"] = ((1.0 - self.s) / self.s / unit, AIR_PRIOR_SIGMA / self.s / unit)
         return priors
@@ -232,26 +325,35 @@ class _Group:
 
     def form_findings(self) -> tuple[list[Finding], list[FormTest]]:
         cols, families = self._columns()
-        model = TrendModel(self.residual, self.weight, cols, self._priors())
-        everything = list(cols)
-        full = model.fit(everything)
+        if self.sigma_known:
+            self.u_weight = self._noise_floor_weights(cols)
+        model = TrendModel(self.u, self.u_weight, cols, self._priors())
+        levels = getattr(self, "level_names", [])
+        smooth = [k for k in families.get("temperature", []) if k != "gas_density"]
+        # the temperature tests with a smooth T-law in the model; the others with any T-law in their null
+        with_smooth = [k for k in cols if k not in levels]
+        with_levels = [k for k in cols if k not in smooth] if levels else with_smooth
+        full = model.fit(with_smooth)
         findings, tests = [], []
 
-        def record(kind: str, group: list[str]) -> float | None:
+        def record(kind: str, group: list[str], everything: list[str]) -> float | None:
             test = model.partial(group, everything)
             tests.append(FormTest(self.device, self.mode, kind, test.p_value, (test.df_num, test.df_den), model.n))
             return test.p_value
 
         if "temperature" in families:
-            p_family = record("temperature", families["temperature"])
+            p_family = record("temperature", families["temperature"], with_smooth)
             p_trend = p_density = None
+            coef = full.coefficients
             if "gas_density" in families["temperature"]:
-                p_trend = record("temperature_trend", [k for k in families["temperature"] if k != "gas_density"])
-                p_density = record("gas_density", ["gas_density"])
-            findings += self._temperature(full.coefficients, p_family, p_trend, p_density)
+                p_trend = record("temperature_trend", smooth, with_smooth)
+                p_density = record("gas_density", ["gas_density"], with_levels)
+                density = model.fit(with_levels).coefficients  # the density as its test reads it
+                coef = {**coef, "gas_density": density["gas_density"], "gas_t_law": density.get("gas_t_law", 0.0)}
+            findings += self._temperature(coef, p_family, p_trend, p_density)
         p_shape = None
         if "pressure_shape" in families:
-            p_shape = record("pressure_shape", families["pressure_shape"])
+            p_shape = record("pressure_shape", families["pressure_shape"], with_levels)
             if p_shape is not None and p_shape < ALPHA:
                 findings.append(self._pressure_finding(p_shape))
         if p_shape is None:
@@ -259,7 +361,7 @@ class _Group:
             if untestable is not None:
                 findings.append(untestable)
         if "amplitude_dependence" in families:
-            p_q = record("amplitude_dependence", ["amplitude"])
+            p_q = record("amplitude_dependence", ["amplitude"], with_levels)
             findings += self._amplitude(full.coefficients, p_q, tests)
         return findings, tests
 
@@ -293,8 +395,8 @@ class _Group:
         if both:
             ambiguity = (
                 "the data cannot tell a temperature-dependent loss from a sealed gas density changing with "
-                "temperature (outgassing or a getter): measure an open package, or a second sealing pressure, "
-                "over temperature"
+                "temperature (outgassing or a getter) or a gas film following T otherwise than the file's: "
+                "measure an open package in gas, or a second sealing pressure, over temperature"
             )
             return [Finding(self.device, self.mode, "temperature_trend", f"{trend}; {ambiguity}; {evidence}", p_family)]
         return [Finding(self.device, self.mode, "temperature_trend", f"{trend}; {evidence}", p_family)]
@@ -320,10 +422,19 @@ class _Group:
     def _density_text(self, coef: dict[str, float]) -> str:
         slope = coef.get("gas_density", 0.0)  # relative change of the gas damping per 10 K
         cause = "outgassing (density rises with T)" if slope > 0 else "getter sorption (density falls with T)"
-        return (
+        text = (
             f"the sealed package's gas damping changes by {100 * slope:+.2g} % per 10 K beyond the model's "
-            f"fixed-density gas: a gas density changing with temperature, e.g. {cause}, or gas surfaces whose "
-            "damping follows temperature otherwise than the device file's (a missing or mis-modelled film)"
+            f"fixed-density gas: a gas density changing with temperature, e.g. {cause}"
+        )
+        law = getattr(self, "gas_t_law", None)
+        if law is None:
+            return text + ", or gas surfaces whose damping follows temperature otherwise than the device file's"
+        e_mu, e_model = law
+        e_seen = e_model + coef.get("gas_t_law", 0.0) + slope * (self.t_ref + KELVIN) / 10.0
+        return text + (
+            f"; the sealed gas damping goes as T^{e_seen:.2f} (the model's T^{e_model:.2f}), outside what any gas "
+            f"film or face at a fixed density gives (T^{e_mu / 2:.2f} for a Stokes layer to T^{e_mu:.2f} for a "
+            "viscous film), so a missing or mis-modelled film does not explain it"
         )
 
     # -- pressure (the words: labq.report.shape) ------------------------------------------------------

@@ -103,12 +103,12 @@ def run(repeats: int, seed: int, ringdown_repeats: int, only: str | None) -> Non
         cases = [
             ("(a) 3 dB stepped sweep", "bandwidth", Measure(bandwidth_points=41, bandwidth_span_linewidths=6.0)),
             ("(b) complex Lorentzian", "sweep", Measure(sweep_points=31, sweep_span_linewidths=6.0)),
-            ("(c) ring-down, defaults", "ringdown", Measure()),
-            ("(d) ring-down 2τ + 3τ", "ringdown", Measure(ringdown_excite_tau=2.0, ringdown_record_tau=3.0)),
+            ("(c) ring-down 5τ + 5τ", "ringdown", Measure(ringdown_excite_tau=5.0, ringdown_record_tau=5.0)),
+            ("(d) ring-down, defaults", "ringdown", Measure()),
         ]
         if only == "ringdown":
             cases = cases[2:]
-        rows, where = [], []
+        rows, where, failed = [], [], {}
         for label, method, measure in cases:
             lab_s, errors, sigmas, wall = [], [], [], time.perf_counter()
             for _ in range(repeats if method != "ringdown" else ringdown_repeats):
@@ -118,12 +118,17 @@ def run(repeats: int, seed: int, ringdown_repeats: int, only: str | None) -> Non
                 lab_s.append(clock.now() - t0)
                 q_true = (q_true_0 + lab.truth()["duts"]["gyro1"]["modes"]["drive"]["q"]) / 2
                 fit = m.primary
+                if fit is None:  # no fit converged: a failed point, counted, never a value
+                    failed[label] = failed.get(label, 0) + 1
+                    continue
                 errors.append(100 * (fit.q / q_true - 1))
                 sigmas.append(100 * fit.q_sigma / fit.q)
                 if m.ringdown is not None:
                     st = m.ringdown.settings
                     where.append((label, st["excite_s"], st["record_s"], lab_s[-1] - st["excite_s"] - st["record_s"]))
             wall = (time.perf_counter() - wall) / len(lab_s)
+            if not errors:
+                continue
             z = np.array(errors) / np.array(sigmas)
             rows.append(
                 (
@@ -143,12 +148,14 @@ def run(repeats: int, seed: int, ringdown_repeats: int, only: str | None) -> Non
         )
         for label, lab_mean, err, rms, sigma, zrms, n, wall in rows:
             print(f"{label:26s} {lab_mean:12.1f} {err:11.3f} {rms:10.3f} {sigma:11.3f} {zrms:6.2f} {n:3d} {wall:7.2f}")
+        for label, n in failed.items():
+            print(f"{label}: {n} point(s) without a fit (failed)")
         for label in dict.fromkeys(w[0] for w in where):
             ws = np.array([w[1:] for w in where if w[0] == label])
             ex, rec, rest = ws.mean(axis=0)
             print(f"{label}: excitation {ex:.1f} s + record {rec:.1f} s + the rest {rest:.1f} s")
         by = {r[0]: r for r in rows}
-        fast, slow = by["(d) ring-down 2τ + 3τ"], by["(c) ring-down, defaults"]
+        fast, slow = by["(d) ring-down, defaults"], by["(c) ring-down 5τ + 5τ"]
         print(
             f"per point: {slow[1]:.1f} s -> {fast[1]:.1f} s ({slow[1] / fast[1]:.1f}x), "
             f"RMS error {slow[3]:.3f} % -> {fast[3]:.3f} %"

@@ -124,11 +124,21 @@ def measure_ringdown(
         detuning = abs(result.f0_hz - estimate.f0_hz)
         # Driven more than a linewidth off resonance: too little amplitude. Drive again at the fitted f0.
         if attempt == 0 and math.isfinite(result.q) and result.q > 0 and detuning > result.f0_hz / result.q:
-            estimate = replace(estimate, f0_hz=result.f0_hz, q=result.q)
+            estimate = recentred(estimate, result)
             continue
         break
     out.flags += ringdown_timing_flags(out.ringdown.settings, estimate.tau_s)  # labq/runner/timing.py
     return out
+
+
+RECENTRE_Q_FACTOR = 10.0  # a retry trusts a fitted Q within this factor of the estimate's
+
+
+def recentred(estimate: Estimate, fit: FitResult) -> Estimate:
+    """The estimate for a second try at the fitted f0, with the fitted Q where it is plausible: a poor
+    fit's Q (1e13 from a sweep that missed the line) would set the next waits and records to years."""
+    plausible = estimate.q / RECENTRE_Q_FACTOR <= fit.q <= estimate.q * RECENTRE_Q_FACTOR
+    return replace(estimate, f0_hz=fit.f0_hz, q=fit.q if plausible else estimate.q)
 
 
 def _fit_trace(trace: Ringdown) -> FitResult:
@@ -167,7 +177,7 @@ def measure_sweep(probe: ResonanceProbe, estimate: Estimate, measure: Measure, m
             break
         off_centre = abs(primary.f0_hz - estimate.f0_hz) > (stop - start) / 6
         if attempt == 0 and math.isfinite(primary.q) and primary.q > 0 and off_centre:
-            estimate = replace(estimate, f0_hz=primary.f0_hz, q=primary.q)
+            estimate = recentred(estimate, primary)
             continue
         break
     return out
@@ -221,13 +231,18 @@ def step_residual(t_s: float, tau_s: float, time_constant_s: float, stages: int 
     a, b = 1.0 / tau_s, 1.0 / time_constant_s
     x = b * t_s
     filter_tail = math.exp(-x) * sum(x**k / math.factorial(k) for k in range(stages))
-    c = b - a
-    if abs(c) * t_s < 1e-6:  # resonator and filter equally fast: ∫ v^(n−1) dv
-        passed = math.exp(-a * t_s) * x**stages / math.factorial(stages)
+    ct = (b - a) * t_s
+    if abs(ct) < 1.0:  # resonator and filter nearly as fast: the closed form below would cancel to noise
+        # (b t)^n/(n−1)! ∫0^1 u^(n−1) e^(−ct·u) du, the integral as its series Σ (−ct)^k / (k! (n + k))
+        integral, term, k = 0.0, 1.0, 0
+        while k < 40 and abs(term) > 1e-18:
+            integral += term / (stages + k)
+            k += 1
+            term *= -ct / k
+        passed = math.exp(-a * t_s) * x**stages / math.factorial(stages - 1) * integral
     else:
-        ct = c * t_s
         series = sum(ct**k / math.factorial(k) for k in range(stages))
-        passed = (b / c) ** stages * (math.exp(-a * t_s) - math.exp(-x) * series)
+        passed = (x / ct) ** stages * (math.exp(-a * t_s) - math.exp(-x) * series)
     return filter_tail + abs(passed)
 
 

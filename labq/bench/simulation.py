@@ -186,16 +186,25 @@ class InProcessLab:
 
     def truth(self, dut: str, mode: str) -> Truth:
         """What the world really had for `dut`'s `mode` now, hidden deviations included."""
-        world = self.lab.truth()
-        state = world["duts"][dut]
+        lab = self.lab
+        if any(d.form.amplitude_dependent for d in lab.duts.values()):
+            # Lab.truth() evaluates every DUT, and a Duffing DUT's true_q sets the amplitude its f0 uses.
+            world = lab.truth()
+            state = world["duts"][dut]
+            air_c, pressure_pa = world["chamber"]["air_temperature_c"], world["pressure_pa"]
+        else:  # only `dut`'s model: the same numbers as Lab.truth(), without evaluating the other DUTs
+            lab.sync()
+            air_c, device_c = lab.chamber.peek()
+            pressure_pa = lab.vacuum.pressure_pa()
+            state = lab.duts[dut].truth(device_c, pressure_pa)
         true_mode = state["modes"][mode]
-        hidden = self.lab.duts[dut].hidden
+        hidden = lab.duts[dut].hidden
         return Truth(
             f0_hz=float(true_mode["f0_hz"]),
             q=float(true_mode["q"]),
             device_temperature_c=float(state["device_temperature_c"]),
-            air_temperature_c=float(world["chamber"]["air_temperature_c"]),
-            pressure_pa=float(world["pressure_pa"]),
+            air_temperature_c=float(air_c),
+            pressure_pa=float(pressure_pa),
             gas_pressure_pa=float(state["gas_pressure_pa"]),
             extra_inverse_q=float(hidden.extra_inverse_q[mode]),
             air_scale=float(hidden.air_scale),

@@ -3,8 +3,6 @@ figures are in test_model_paper.py)."""
 
 from __future__ import annotations
 
-import importlib
-
 import numpy as np
 import pytest
 
@@ -107,19 +105,3 @@ def test_analytical_options_on_the_paper_device(mcvg, tmp_path):
     assert np.all(np.diff(b.q["thermoelastic"]) < 0)  # TED grows with T (α², T, 1/K all rise)
     # the kinetic λ is shorter, so more gas damping than with the hard-sphere one
     assert b.q["air"][1] < budget(mcvg, "drive", 20.0, 1.0).q["air"]
-
-
-def test_scalar_memo_returns_the_fresh_values_and_private_dicts(mcvg):
-    budget_module = importlib.import_module("labq.model.budget")  # the package re-exports budget()
-
-    args = (mcvg, "drive", 21.5, 3.0, "open")
-    kw = {"extra_inverse_q": 2e-6, "air_scale": 0.9}
-    fresh = budget_module._budget(*args, kw["extra_inverse_q"], kw["air_scale"])
-    first = budget(*args, **kw)
-    first.q["total"] = -1.0  # a caller's edit must not reach the memo
-    again = budget(*args, **kw)
-    assert again.q["total"] == fresh.q["total"] and again.q["air"] == fresh.q["air"]
-    assert again.share_percent == fresh.share_percent and again.dominant == fresh.dominant
-    # −0.0 °C and 0.0 °C are different keys (their budgets carry the sign of the temperature)
-    assert np.signbit(budget(mcvg, "drive", -0.0, 3.0).temperature_c)
-    assert not np.signbit(budget(mcvg, "drive", 0.0, 3.0).temperature_c)

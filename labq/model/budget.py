@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -68,18 +66,6 @@ def _f0_hz(m: Mode, temperature_c: np.ndarray) -> np.ndarray:
     return m.f0_hz * (1.0 + m.tcf_ppm_per_k * 1e-6 * dt + m.tcf2_ppb_per_k2 * 1e-9 * dt * dt)
 
 
-_CACHE_SIZE = 4096
-_cache: dict[tuple[object, ...], tuple[Device, str | Mode, Budget]] = {}
-
-
-def _scalar_key(x: object) -> tuple[float, float] | None:
-    """(value, sign) of a Python or numpy scalar (the sign tells −0.0 from 0.0); None for anything else."""
-    if type(x) is float or type(x) is int or isinstance(x, np.floating):
-        v = float(x)  # type: ignore[arg-type]
-        return v, math.copysign(1.0, v)
-    return None
-
-
 def budget(
     device: Device,
     mode: str | Mode,
@@ -95,42 +81,7 @@ def budget(
     `package="open"`: gas at `pressure_pa` and `temperature_c`. `package="sealed"`: `pressure_pa` (None:
     the device's) is the sealing pressure at the device's sealing temperature; the gas density is fixed.
     `extra_inverse_q` adds an unmodelled 1/Q; `air_scale` multiplies the gas damping.
-
-    Scalar evaluations are memoised per (device, mode) object and exact inputs (the simulated lab asks
-    for the same points many times); the result is the same as computing it afresh.
     """
-    parts = [_scalar_key(x) for x in (temperature_c, extra_inverse_q, air_scale)]
-    parts.append((math.nan, 0.0) if pressure_pa is None else _scalar_key(pressure_pa))
-    if any(k is None for k in parts):
-        return _budget(device, mode, temperature_c, pressure_pa, package, extra_inverse_q, air_scale)
-    key = (id(device), id(mode) if isinstance(mode, Mode) else mode, package, *parts)
-    hit = _cache.get(key)
-    if hit is not None and hit[0] is device and (hit[1] is mode or not isinstance(mode, Mode)):
-        b = hit[2]
-    else:
-        b = _budget(device, mode, temperature_c, pressure_pa, package, extra_inverse_q, air_scale)
-        if len(_cache) >= _CACHE_SIZE:
-            _cache.clear()
-        _cache[key] = (device, mode, b)  # holding the objects keeps their ids from being reused
-    return dataclasses.replace(  # fresh dicts: a caller may edit its copy
-        b,
-        q=dict(b.q),
-        share_percent=dict(b.share_percent),
-        air_by_surface=dict(b.air_by_surface),
-        knudsen=dict(b.knudsen),
-    )
-
-
-def _budget(
-    device: Device,
-    mode: str | Mode,
-    temperature_c: np.ndarray | float,
-    pressure_pa: np.ndarray | float | None,
-    package: str,
-    extra_inverse_q: np.ndarray | float,
-    air_scale: np.ndarray | float,
-) -> Budget:
-    """budget() computed afresh."""
     m = _mode(device, mode)
     if package not in PACKAGES:
         raise InputError("package", f"must be one of {', '.join(PACKAGES)}, not {package!r}")

@@ -138,8 +138,9 @@ def lorentzian_crlb_q(frequency_hz: np.ndarray, truth: SweepTruth) -> float:
     return float(math.sqrt(grad @ cov @ grad))
 
 
-# Lock-in output filter: n identical RC stages. Exact response to the resonator envelope, by the
-# matrix exponential of the stacked linear system (docs/simulation.md).
+# Lock-in output filter: n identical RC stages. Exact response to the resonator envelope: in closed form
+# (partial fractions), or, when the filter pole is near the decay (|1 − λT| small, where the closed form
+# cancels), by the matrix exponential of the stacked linear system (docs/simulation.md).
 def _lockin_filtered(
     time_s: np.ndarray, a0: complex, residual: complex, lam: complex, time_constant_s: float | None, order: int | None
 ) -> np.ndarray:
@@ -148,10 +149,12 @@ def _lockin_filtered(
     t = np.asarray(time_s, dtype=float)
     if not time_constant_s:
         return residual + (a0 - residual) * np.exp(-lam * t)
-    from scipy.linalg import expm
-
     n = int(order or 1)
     k = time_constant_s
+    if abs(1.0 - lam * k) >= _CLOSED_FORM_MIN_GAP:
+        return _lockin_closed_form(t, a0, residual, lam, k, n)
+    from scipy.linalg import expm
+
     # state s = [A, y1..yn, 1]: dA/dt = −λ(A − residual), dy1/dt = (A − y1)/k, dyj/dt = (y(j−1) − yj)/k
     m = np.zeros((n + 2, n + 2), dtype=complex)
     m[0, 0], m[0, n + 1] = -lam, lam * residual
@@ -173,6 +176,28 @@ def _lockin_filtered(
         prev = ti
         out[i] = state[n]
     return out
+
+
+_CLOSED_FORM_MIN_GAP = 0.25  # |1 − λT| below this (filter pole near the decay): the closed form cancels
+
+
+def _lockin_closed_form(t: np.ndarray, a0: complex, residual: complex, lam: complex, k: float, n: int) -> np.ndarray:
+    """_lockin_filtered's exact solution in closed form, d = a0 − residual, x = t/T, z = (1 − λT)·x:
+    y_n = residual + d·e^{−x}·Σ_{j<n} x^j/j! + d·G·(e^{−λt} − e^{−x}·Σ_{j<n} z^j/j!), G = (1 − λT)^−n
+    (the stages' own relaxation from a0, and the n-pole response to d·e^{−λt}, by partial fractions)."""
+    d = a0 - residual
+    x = t / k
+    z = (1.0 - lam * k) * x
+    sum_x = np.ones(t.shape)
+    sum_z = np.ones(t.shape, dtype=complex)
+    term_x, term_z = sum_x.copy(), sum_z.copy()
+    for j in range(1, n):
+        term_x = term_x * x / j
+        term_z = term_z * z / j
+        sum_x, sum_z = sum_x + term_x, sum_z + term_z
+    decay = np.exp(-x)
+    gain = (1.0 - lam * k) ** -n
+    return residual + d * decay * sum_x + d * gain * (np.exp(-lam * t) - decay * sum_z)
 
 
 def lockin_noise(

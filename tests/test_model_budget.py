@@ -105,3 +105,18 @@ def test_analytical_options_on_the_paper_device(mcvg, tmp_path):
     assert np.all(np.diff(b.q["thermoelastic"]) < 0)  # TED grows with T (α², T, 1/K all rise)
     # the kinetic λ is shorter, so more gas damping than with the hard-sphere one
     assert b.q["air"][1] < budget(mcvg, "drive", 20.0, 1.0).q["air"]
+
+
+def test_f0_memo_gives_the_fresh_value_per_device_object(mcvg):
+    import dataclasses
+
+    from labq.model import Mode
+
+    fresh = float(resonance_frequency_hz(mcvg, "drive", np.array(33.25)))  # arrays are never memoised
+    assert resonance_frequency_hz(mcvg, "drive", 33.25) == fresh
+    assert resonance_frequency_hz(mcvg, "drive", 33.25) == fresh  # from the memo
+    shifted = dataclasses.replace(mcvg.modes["drive"], f0_hz=2 * mcvg.modes["drive"].f0_hz)
+    assert isinstance(shifted, Mode)
+    other = dataclasses.replace(mcvg, modes={**mcvg.modes, "drive": shifted})
+    assert resonance_frequency_hz(other, "drive", 33.25) == pytest.approx(2 * fresh, rel=1e-12)
+    assert resonance_frequency_hz(mcvg, shifted, 33.25) == pytest.approx(2 * fresh, rel=1e-12)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -56,9 +57,26 @@ def _temperature(temperature_c: np.ndarray | float) -> np.ndarray:
     return t
 
 
+_F0_CACHE_SIZE = 65536
+_f0_cache: dict[tuple[object, ...], tuple[Device, str | Mode, np.ndarray]] = {}
+
+
 def resonance_frequency_hz(device: Device, mode: str | Mode, temperature_c: np.ndarray | float) -> np.ndarray:
-    """f0(T) = f0·(1 + TCf·ΔT + TCf2·ΔT²) about the mode's reference temperature."""
-    return _out(_f0_hz(_mode(device, mode), _temperature(temperature_c)))
+    """f0(T) = f0·(1 + TCf·ΔT + TCf2·ΔT²) about the mode's reference temperature.
+
+    A scalar temperature's f0 is memoised per (device, mode) object: the simulated lab's DUTs of one
+    device ask for it at the same grid temperatures many times. The value is the one computed afresh."""
+    if type(temperature_c) is not float:
+        return _out(_f0_hz(_mode(device, mode), _temperature(temperature_c)))
+    key = (id(device), mode if isinstance(mode, str) else id(mode), temperature_c, math.copysign(1.0, temperature_c))
+    hit = _f0_cache.get(key)
+    if hit is not None and hit[0] is device and (isinstance(mode, str) or hit[1] is mode):
+        return hit[2]
+    f0 = _out(_f0_hz(_mode(device, mode), _temperature(temperature_c)))
+    if len(_f0_cache) >= _F0_CACHE_SIZE:
+        _f0_cache.clear()
+    _f0_cache[key] = (device, mode, f0)  # holding the objects keeps their ids from being reused
+    return f0
 
 
 def _f0_hz(m: Mode, temperature_c: np.ndarray) -> np.ndarray:

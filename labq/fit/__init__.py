@@ -8,7 +8,7 @@
 Degenerate data raises `FitError` (an `InputError`); results not to be trusted carry `flags`.
 """
 
-from labq.fit.auto import METHODS, fit_auto, fit_method
+from labq.fit.auto import METHODS, fit_auto, fit_method, fit_ringdown_trace
 from labq.fit.bandwidth import fit_bandwidth
 from labq.fit.flags import FLAGS, FitError
 from labq.fit.lorentzian import fit_lorentzian
@@ -27,4 +27,5 @@ __all__ = [
     "fit_method",
     "fit_phase",
     "fit_ringdown",
+    "fit_ringdown_trace",
 ]

@@ -35,6 +35,17 @@ def settle_time_s(sweep: FrequencyResponse) -> float | None:
     return None
 
 
+def fit_ringdown_trace(trace: Ringdown) -> FitResult:
+    """`fit_ringdown` of a recorded trace, with the lock-in filter it was recorded through."""
+    return fit_ringdown(
+        trace.time_s,
+        trace.envelope,
+        trace.demod_hz,
+        time_constant_s=trace.time_constant_s,
+        filter_order=trace.filter_order,
+    )
+
+
 def fit_method(name: str, data: FrequencyResponse | Ringdown) -> FitResult:
     """Fit `data` with the method called `name` (one of METHODS)."""
     if name == "auto":
@@ -44,13 +55,7 @@ def fit_method(name: str, data: FrequencyResponse | Ringdown) -> FitResult:
             raise FitError(f"method {name!r} fits a frequency sweep, but this is a ring-down")
         if not (data.demod_hz and math.isfinite(data.demod_hz)):
             raise FitError("a ring-down needs its demodulation frequency (--demod-hz)")
-        return fit_ringdown(
-            data.time_s,
-            data.envelope,
-            data.demod_hz,
-            time_constant_s=data.time_constant_s,
-            filter_order=data.filter_order,
-        )
+        return fit_ringdown_trace(data)
     if isinstance(data, FrequencyResponse):
         if name == "ringdown":
             raise FitError("method 'ringdown' fits a decay in time, but this is a frequency sweep")

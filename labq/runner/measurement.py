@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from labq.errors import LimitError
-from labq.fit import FitError, FitResult, fit_bandwidth, fit_lorentzian, fit_phase, fit_ringdown
+from labq.fit import FitError, FitResult, fit_bandwidth, fit_lorentzian, fit_phase, fit_ringdown_trace
 from labq.protocol import Measure, Search
 from labq.roles import FrequencyResponse, ResonanceProbe, Ringdown
 from labq.runner.timing import ringdown_timing_flags
@@ -102,8 +102,8 @@ def measure_ringdown(
 ) -> Measurement:
     """Excite at the expected f0, cut the drive, fit the complex envelope (free detuning gives f0).
 
-    `fit`: the fit of a trace (default `fit_ringdown` with the trace's filter), e.g. the ramp's chirped one."""
-    fit_trace = fit or _fit_trace
+    `fit`: the fit of a trace (default `fit_ringdown_trace`: with the trace's filter), e.g. the ramp's chirped one."""
+    fit_trace = fit or fit_ringdown_trace
     out = Measurement("ringdown")
     for attempt in range(2):
         s = ringdown_settings(estimate, measure)
@@ -139,16 +139,6 @@ def recentred(estimate: Estimate, fit: FitResult) -> Estimate:
     fit's Q (1e13 from a sweep that missed the line) would set the next waits and records to years."""
     plausible = estimate.q / RECENTRE_Q_FACTOR <= fit.q <= estimate.q * RECENTRE_Q_FACTOR
     return replace(estimate, f0_hz=fit.f0_hz, q=fit.q if plausible else estimate.q)
-
-
-def _fit_trace(trace: Ringdown) -> FitResult:
-    return fit_ringdown(
-        trace.time_s,
-        trace.envelope,
-        trace.demod_hz,
-        time_constant_s=trace.time_constant_s,
-        filter_order=trace.filter_order,
-    )
 
 
 def sweep_grid(estimate: Estimate, span_linewidths: float) -> tuple[float, float]:

@@ -143,10 +143,11 @@ class WorldKeeper:
     finds it at most one period behind and its own catch-up is short.
 
     Every `period_s` (wall) the keeper advances the world toward now in slices of at most `slice_s` of
-    wall time, releasing the world's lock between slices: an instrument's request waits at most one
-    slice. `lock`: the transport's own lock, held too, so that the world (and the samplers the emulators
-    registered in it) moves only between two requests, never in the middle of one. A world that cannot
-    keep up (a fast ramp at a high time scale) falls behind, and the next request catches up the rest.
+    wall time, releasing the world's lock between slices (an instrument's request waits at most one
+    slice), then brings the lazily advanced probes along the recorded path. `lock`: the transport's own
+    lock, held too, so that the world (and the samplers the emulators registered in it) moves only
+    between two requests, never in the middle of one. A world that cannot keep up (a fast ramp at a high
+    time scale) falls behind, and the next request catches up the rest.
     """
 
     def __init__(self, lab: Lab, *, lock: Any = None, period_s: float = 0.02, slice_s: float = 0.002) -> None:
@@ -171,6 +172,8 @@ class WorldKeeper:
                     lab.advance_to(now, budget_s=self.slice_s)
                 if lab.t < now:
                     self._stop.wait(0.001)  # let a waiting request take the lock
+            with self._lock:  # and the probes along, so that a request's own catch-up stays short
+                lab.catch_up_probes(budget_s=self.slice_s)
 
     def close(self) -> None:
         self._stop.set()

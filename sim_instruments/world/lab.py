@@ -276,6 +276,17 @@ class Lab:
             keep = min(keep, max(p.t, self.t - 2.0 * forget_window_s(p, self.forget_memories)))
         self.path.prune(keep)
 
+    def catch_up_probes(self, budget_s: float | None = None) -> None:
+        """Bring the lazily advanced probes to the world's time (a background keeper's work, so that a
+        request does not pay for the path its probe has not followed yet). `budget_s`: stop after the
+        probe that spends it."""
+        deadline = None if budget_s is None else time.perf_counter() + budget_s
+        with self._lock:
+            for probe in self._probes.values():
+                catch_up(probe, self.path, self.forget_memories)
+                if deadline is not None and time.perf_counter() > deadline:
+                    return
+
     def _probe_here(self, probe: Probe) -> None:
         """Bring a lazily advanced probe to the world's present time."""
         with self._lock:

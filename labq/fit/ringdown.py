@@ -87,6 +87,32 @@ def _basis(v: np.ndarray, extra_rows: np.ndarray | None = None, *, constant: boo
     return basis
 
 
+def ringdown_flags(
+    tau_s: float,
+    span_s: float,
+    time_constant_s: float | None,
+    snr: float,
+    q: float,
+    q_sigma: float,
+    chi2_red: float,
+    dof_eff: float,
+    *,
+    converged: bool = True,
+) -> list[str]:
+    """The trust flags of a ring-down fit (any of its models): filter too slow for the decay, record
+    shorter than τ, too little signal, or a fit that did not converge or does not fit its noise."""
+    flags = []
+    if time_constant_s and time_constant_s > tau_s / 10:
+        flags.append(TIME_CONSTANT_TOO_LONG)
+    if span_s < tau_s:
+        flags.append(SHORT_RECORD)
+    if not (snr >= 3.0) or not (q_sigma <= LOW_SNR_REL_SIGMA * q):
+        flags.append(LOW_SNR)
+    if not converged or checks.poor_fit(chi2_red, int(dof_eff)):
+        flags.append(POOR_FIT)
+    return flags
+
+
 def filter_transient_rows(
     time_s: np.ndarray, time_constant_s: float | None, filter_order: int | None
 ) -> np.ndarray | None:
@@ -404,15 +430,7 @@ def fit_ringdown(
     # Effective residual degrees of freedom (Satterthwaite): the residual sum of squares of correlated
     # noise spreads like χ² with (2n − tr PR)² / tr(R²) degrees of freedom, tr(R²) = 2n (1 + 2 Σ ρ_k²).
     dof_eff = (2 * n - model.trace_pr) ** 2 / (2 * n * (1 + 2 * float(np.sum(rho[1:] ** 2))))
-    flags = []
-    if time_constant_s and time_constant_s > tau / 10:
-        flags.append(TIME_CONSTANT_TOO_LONG)
-    if span < tau:
-        flags.append(SHORT_RECORD)
-    if not (snr >= 3.0) or not (q_sigma <= LOW_SNR_REL_SIGMA * q):
-        flags.append(LOW_SNR)
-    if not sol.converged or checks.poor_fit(chi2, int(dof_eff)):
-        flags.append(POOR_FIT)
+    flags = ringdown_flags(tau, span, time_constant_s, snr, q, q_sigma, chi2, dof_eff, converged=sol.converged)
     chirp_hz_per_s = float(sol.theta[2]) / (math.pi * span * span) if model.chirp else 0.0
     chirp_sigma = math.sqrt(max(cov[2, 2], 0.0)) / (math.pi * span * span) if model.chirp else math.nan
     return FitResult(

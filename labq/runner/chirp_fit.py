@@ -23,8 +23,7 @@ import numpy as np
 from scipy.special import erfcx
 
 from labq.fit import FitError, checks, varpro
-from labq.fit.flags import POOR_FIT
-from labq.fit.ringdown import _start, filter_transient_rows, transient_s
+from labq.fit.ringdown import _start, filter_transient_rows, ringdown_flags, transient_s
 from labq.results import FitResult
 
 SERIES_LIMIT = 1e-3  # |q/p²| below this: the asymptotic series of S (4 terms, error < 1e-9 relative)
@@ -208,7 +207,8 @@ def fit_ringdown_chirped(
     sigma_n = checks.difference_noise_sigma(sol.residual) / math.sqrt(max(1.0 - rho1, 1e-12))
     chi2 = checks.reduced_chi2(s2, sigma_n)
     dof_eff = dof**2 / (2 * n * (1 + 2 * float(np.sum(rho[1:] ** 2))))
-    flags = [POOR_FIT] if checks.poor_fit(chi2, int(dof_eff)) else []
+    snr = abs(sol.coef[0]) / sigma_n if sigma_n > 0 else math.inf
+    flags = ringdown_flags(tau, span, time_constant_s, snr, q, q_sigma, chi2, dof_eff)
     chirp_hz_per_s = float(beta_hz_per_s) + (float(theta[2]) / scale if theta.size > 2 else 0.0)
     chirp_sigma = math.sqrt(max(cov[2, 2], 0.0)) / scale if theta.size > 2 else 0.0
     floor = complex(sol.coef[1]) / span  # the floor's drive u, in envelope units per second

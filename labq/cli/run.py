@@ -270,12 +270,43 @@ def run(
     raise typer.Exit(_execute(prepared, target, None, quiet, note, notify_argv))
 
 
+def _start_beside(protocol: Path, bench: Path, out: Path, seed: int) -> Any:
+    """`labq run` of one of the demo's tests in a second process (its output kept for later), so the
+    demo's two independent runs use two cores: same seed, same run file as run one after the other.
+    `protocol` and `bench` are real files (`importlib.resources.as_file` of a built-in)."""
+    import subprocess
+    import sys
+
+    argv = [sys.executable, "-m", "labq", "run", str(protocol), "--bench", str(bench), "--seed", str(seed)]
+    argv += ["--out", str(out), "--quiet", "--note", "labq demo"]
+    return subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _finish_beside(process: Any, *, stop: bool = False) -> int:
+    """Wait for a run started by `_start_beside` (stopping it first if `stop`: it then stops safely and
+    leaves a resumable run file), echo what it said, return its exit status."""
+    if stop and process.poll() is None:
+        process.terminate()
+    stdout, stderr = process.communicate()
+    if stdout:
+        typer.echo(stdout, nl=False)
+    if stderr:
+        typer.echo(stderr, nl=False, err=True)
+    return process.returncode
+
+
 def demo(
     out: Annotated[Path, typer.Option("--out", help="Folder for the run files and the report.")] = Path("demo_out"),
     seed: Annotated[int, typer.Option("--seed", help="Seed of the simulated lab.")] = 2018,
     quiet: Annotated[bool, typer.Option("--quiet", help="No progress display.")] = False,
 ) -> None:
-    """Run the paper's temperature and pressure tests on the simulated lab, then report model vs measurement."""
+    """Run the paper's temperature and pressure tests on the simulated lab, then report model vs measurement.
+
+    The pressure test runs in a second process beside the temperature test (each has its own simulated
+    lab from the same seed, so the run files are those of `labq run` one after the other)."""
+    from contextlib import ExitStack
+    from importlib.resources import as_file
+
     from labq.protocol import load_protocol
     from labq.resources import builtin
     from labq.runner import prepare
@@ -283,17 +314,23 @@ def demo(
     if seed < 0:
         raise InputError("--seed", f"must be >= 0, not {seed}")
     out.mkdir(parents=True, exist_ok=True)
-    runs = []
-    for name in ("paper_2018_temperature", "paper_2018_pressure"):
-        target = out / f"{name}.h5"
-        if target.exists():
-            target.unlink()
+    runs = [out / "paper_2018_temperature.h5", out / "paper_2018_pressure.h5"]
+    for target in runs:
+        target.unlink(missing_ok=True)
+    with ExitStack() as files:
         # always the built-in files, whatever lies in the working directory
-        prepared = prepare(load_protocol(builtin("protocol", name)), builtin("bench", DEFAULT_BENCH), seed=seed)
-        code = _execute(prepared, target, None, quiet, note="labq demo")
-        if code:
-            raise typer.Exit(code)
-        runs.append(target)
+        bench = files.enter_context(as_file(builtin("bench", DEFAULT_BENCH)))
+        pressure = files.enter_context(as_file(builtin("protocol", "paper_2018_pressure")))
+        prepared = prepare(load_protocol(builtin("protocol", "paper_2018_temperature")), bench, seed=seed)
+        beside = _start_beside(pressure, bench, runs[1], seed)
+        try:
+            code = _execute(prepared, runs[0], None, quiet, note="labq demo")
+        except BaseException:
+            _finish_beside(beside, stop=True)
+            raise
+        code = _finish_beside(beside, stop=code != 0) or code
+    if code:
+        raise typer.Exit(code)
     from labq.cli.report import report
 
     report(

@@ -93,11 +93,17 @@ def correlate_rows(rows: np.ndarray, rho: np.ndarray) -> np.ndarray:
     """R·row for each row, R the symmetric Toeplitz correlation matrix of `rho` (rows of length n)."""
     if rho.size == 1:
         return rows.copy()
-    from scipy.signal import fftconvolve
-
+    # One FFT convolution with the two-sided kernel (numpy's FFT: scipy.signal's import costs more than
+    # the ring-down fits that call this).
     kernel = np.r_[rho[:0:-1], rho]
-    m = rho.size - 1
-    return fftconvolve(rows, kernel[None, :], axes=1)[:, m : m + rows.shape[1]]
+    m, n = rho.size - 1, rows.shape[1]
+    size = 1 << (n + 2 * m - 1).bit_length()
+    spectrum = np.fft.rfft(kernel, size)
+    if np.iscomplexobj(rows):
+        full = np.fft.ifft(np.fft.fft(rows, size, axis=1) * np.r_[spectrum, spectrum[-2:0:-1].conj()], axis=1)
+    else:
+        full = np.fft.irfft(np.fft.rfft(rows, size, axis=1) * spectrum, size, axis=1)
+    return full[:, m : m + n]
 
 
 def filtered_noise_correlation(

@@ -309,7 +309,7 @@ def _significant(small: _Model, big: _Model, n: int) -> bool:
     """Nested-model F-test: does `big` lower the cost more than noise would (false alarm `SIGNIFICANCE`)?
     The expected drop under the null is σ²·(tr(P_big R) − tr(P_small R)), so correlated samples count
     as what they are worth; the test's degrees of freedom are the extra real parameters."""
-    from scipy.stats import f as f_dist
+    from scipy.special import fdtri  # the F quantile scipy.stats' f.ppf calls; scipy.stats costs ~1 s to import
 
     extra = big.jac.shape[0] - small.jac.shape[0]
     absorbed = big.trace_pr - small.trace_pr
@@ -318,7 +318,7 @@ def _significant(small: _Model, big: _Model, n: int) -> bool:
         return True
     ratio = (small.cost - big.cost) / absorbed / s2
     dof = max(2 * n - big.trace_pr, 1.0)
-    return bool(ratio > f_dist.ppf(1.0 - SIGNIFICANCE, extra, dof))
+    return bool(ratio > fdtri(extra, dof, 1.0 - SIGNIFICANCE))
 
 
 def fit_ringdown(

@@ -15,9 +15,7 @@ from labq.store import open_run
 
 def _fake_beside(code: str):
     def start(protocol, bench, out, seed):
-        return subprocess.Popen(
-            [sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-        )
+        return subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
     return start
 

@@ -17,7 +17,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -243,28 +243,29 @@ def read_run(path: str | Path, *, device: Device | None = None, include_flagged:
 
     source = str(path)
     run = open_run(path)
-    df = run.points
+    columns = run.point_columns()
     meta = run.metadata
-    n_all = len(df)
-    status = df["status"].astype(str).to_numpy(dtype=object)
-    q = df["q"].to_numpy(dtype=float)
-    all_package = df["package"].astype(str).to_numpy(dtype=object)
-    all_pressure = df["pressure_pa"].to_numpy(dtype=float, copy=True)
+    n_all = len(columns["index"])
+    status = columns["status"]
+    q = columns["q"].astype(float)
+    all_package = columns["package"]
+    all_pressure = columns["pressure_pa"].astype(float)
     # below the gauge's range the reading is only a bound: the setpoint is the best value there is
-    gauge = df["gauge_status"].astype(str).to_numpy(dtype=object)
-    setpoint = df["pressure_pa_set"].to_numpy(dtype=float)
+    gauge = columns["gauge_status"]
+    setpoint = columns["pressure_pa_set"].astype(float)
     underrange = (all_package == "open") & ~(all_pressure > 0) & (gauge == "underrange") & (setpoint > 0)
     all_pressure[underrange] = setpoint[underrange]
     all_note = np.where(underrange, "pressure: setpoint (gauge underrange)", "").astype(object)
-    measured = np.isfinite(df["temperature_c"].to_numpy(dtype=float)) & ((all_package == "sealed") | (all_pressure > 0))
+    measured = np.isfinite(columns["temperature_c"].astype(float)) & ((all_package == "sealed") | (all_pressure > 0))
     keep = np.isfinite(q) & (q > 0) & (status != "failed") & measured
     if not include_flagged:
         keep &= status == "ok"
-    df = df[keep]
-    devices = df["device"].astype(str).to_numpy(dtype=object)
+    df = {name: column[keep] for name, column in columns.items()}
+    devices = df["device"]
+    n_kept = int(keep.sum())
     pressure_pa = all_pressure[keep]
     package = all_package[keep]
-    keys = np.full(len(df), "", dtype=object)
+    keys = np.full(n_kept, "", dtype=object)
     models: dict[str, Device] = {}
     bench_sealing = _bench_sealing_pressures(meta.bench_text, source)
     for dut in dict.fromkeys(devices.tolist()):
@@ -281,31 +282,31 @@ def read_run(path: str | Path, *, device: Device | None = None, include_flagged:
             keys[rows] = key
         pressure_pa[rows & (package == "sealed")] = sealing_pressure_pa(model, bench_sealing.get(dut))
     table = table_from_columns(
-        len(df),
+        n_kept,
         device=devices,
-        mode=df["mode"].astype(str).to_numpy(dtype=object),
+        mode=df["mode"],
         temperature_c=_device_or_chamber_c(df),
-        temperature_c_set=df["temperature_c_set"].to_numpy(dtype=float),
+        temperature_c_set=df["temperature_c_set"].astype(float),
         pressure_pa=pressure_pa,
         package=package,
-        q=df["q"].to_numpy(dtype=float),
-        q_sigma=df["q_sigma"].to_numpy(dtype=float),  # already scaled by the fit's residual variance
+        q=df["q"].astype(float),
+        q_sigma=df["q_sigma"].astype(float),  # already scaled by the fit's residual variance
         source=source,
         model_key=keys,
         note=all_note[keep],
-        drive_v=df["drive_v"].to_numpy(dtype=float) if "drive_v" in df else math.nan,
-        f0_hz=df["f0_hz"].to_numpy(dtype=float) if "f0_hz" in df else math.nan,
+        drive_v=df["drive_v"].astype(float) if "drive_v" in df else math.nan,
+        f0_hz=df["f0_hz"].astype(float) if "f0_hz" in df else math.nan,
     )
-    truth = _truth_by_device(run.truth_table, df)
-    return RunPoints(table, models, truth, int(n_all - len(df)) + len(run.damaged))  # damaged: left out
+    truth = _truth_by_device(run.truth_columns(), df)
+    return RunPoints(table, models, truth, int(n_all - n_kept) + len(run.damaged))  # damaged: left out
 
 
-def _device_or_chamber_c(df: Any) -> np.ndarray:
+def _device_or_chamber_c(points: dict[str, np.ndarray]) -> np.ndarray:
     """The device temperature where the run knows it (a ramp's, from the point's own f0), else the chamber's."""
-    chamber = df["temperature_c"].to_numpy(dtype=float, copy=True)
-    if "device_temperature_c" not in df:
+    chamber = points["temperature_c"].astype(float)
+    if "device_temperature_c" not in points:
         return chamber
-    device = df["device_temperature_c"].to_numpy(dtype=float)
+    device = points["device_temperature_c"].astype(float)
     return np.where(np.isfinite(device), device, chamber)
 
 
@@ -319,9 +320,10 @@ def _bench_sealing_pressures(bench_text: str, source: str) -> dict[str, float | 
     return {name: dut.sealing_pressure_pa for name, dut in spec.duts.items()}
 
 
-def _truth_by_device(truth: Any, points: Any) -> dict[str, dict[str, float]]:
-    """Median of each simulation-truth quantity per device under test (empty for a real bench)."""
-    if truth is None or not len(truth):
+def _truth_by_device(truth: dict[str, np.ndarray], points: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
+    """Median of each simulation-truth quantity per device under test (empty for a real bench); both
+    tables as numpy columns (`Run.truth_columns`, `Run.point_columns`)."""
+    if not len(truth["point_index"]):
         return {}
     device_of = dict(zip(points["index"].tolist(), points["device"].astype(str).tolist(), strict=True))
     out: dict[str, dict[str, list[float]]] = {}
@@ -337,7 +339,7 @@ def _truth_by_device(truth: Any, points: Any) -> dict[str, dict[str, float]]:
     return result
 
 
-def _gauge_factors(truth: Any, points: Any) -> dict[str, float]:
+def _gauge_factors(truth: dict[str, np.ndarray], points: dict[str, np.ndarray]) -> dict[str, float]:
     """Per open device: the median over its points of the gauge's reading over the true pressure (the
     gauge's hidden calibration factor k, which the fitted air scale absorbs as 1/k)."""
     true_p = {

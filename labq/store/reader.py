@@ -56,6 +56,14 @@ POINT_COLUMNS = (
 )
 
 
+def _objects(values: list[Any]) -> np.ndarray:
+    """A 1-d object array of `values` (tuples stay elements, not rows)."""
+    out = np.empty(len(values), dtype=object)
+    for i, value in enumerate(values):
+        out[i] = value
+    return out
+
+
 def open_run(path: str | Path) -> Run:
     """Read a run file's metadata and committed points (traces are read on demand)."""
     path = Path(path)
@@ -94,7 +102,7 @@ class Run:
                 self.damaged += (Damage(int(r["index"]), f"point {int(r['index'])}: unreadable text: {exc}"),)
         self._rows, self._docs = rows[kept], docs
         self._at = {int(i): k for k, i in enumerate(self._rows["index"])}
-        self._points: pd.DataFrame | None = None
+        self._columns: dict[str, np.ndarray] | None = None
 
     @classmethod
     def read(cls, path: Path, f: h5py.File) -> Run:
@@ -133,16 +141,21 @@ class Run:
     @property
     def points(self) -> pd.DataFrame:
         """One row per stored point, in the order stored; the summary fit is the point's first fit."""
-        if self._points is None:
-            import pandas as pd
+        import pandas as pd
 
+        return pd.DataFrame(self.point_columns(), columns=list(POINT_COLUMNS))
+
+    def point_columns(self) -> dict[str, np.ndarray]:
+        """`points` as numpy columns, by name in `POINT_COLUMNS` order (text as object arrays of str),
+        for readers that do not need pandas (its import costs more than a report's reading)."""
+        if self._columns is None:
             r = self._rows
-            data: dict[str, Any] = {}
+            data: dict[str, np.ndarray] = {}
             for name in POINT_COLUMNS:
-                if name in ("reasons", "error"):
-                    data[name] = [
-                        tuple(d.get("reasons", ())) if name == "reasons" else d.get("error", "") for d in self._docs
-                    ]
+                if name == "reasons":
+                    data[name] = _objects([tuple(d.get("reasons", ())) for d in self._docs])
+                elif name == "error":
+                    data[name] = _objects([d.get("error", "") for d in self._docs])
                 elif name == "n_fits":
                     data[name] = r["fit_count"].astype(int)
                 elif name == "has_frequency_response":
@@ -152,11 +165,11 @@ class Run:
                 elif name == "has_truth":
                     data[name] = r["truth_count"] >= 0
                 elif r.dtype[name].kind == "S":
-                    data[name] = [text_of(v) for v in r[name]]
+                    data[name] = _objects([text_of(v) for v in r[name]])
                 else:
-                    data[name] = r[name]
-            self._points = pd.DataFrame(data, columns=list(POINT_COLUMNS))
-        return self._points.copy()
+                    data[name] = np.array(r[name])
+            self._columns = data
+        return {name: column.copy() for name, column in self._columns.items()}
 
     @property
     def fits_table(self) -> pd.DataFrame:
@@ -180,11 +193,17 @@ class Run:
         """Simulation truth in long form: `point_index`, `quantity`, `value` (empty for a real run)."""
         import pandas as pd
 
+        return pd.DataFrame(self.truth_columns())
+
+    def truth_columns(self) -> dict[str, np.ndarray]:
+        """`truth_table` as numpy columns (no pandas)."""
         counts = np.maximum(self._rows["truth_count"], 0)
         t = _owned(self._truth_rows, self._rows["truth_offset"], counts, self._truth_rows.dtype)
-        return pd.DataFrame(
-            {"point_index": t["point_index"], "quantity": [text_of(v) for v in t["quantity"]], "value": t["value"]}
-        )
+        return {
+            "point_index": np.array(t["point_index"]),
+            "quantity": _objects([text_of(v) for v in t["quantity"]]),
+            "value": np.array(t["value"]),
+        }
 
     @property
     def sessions(self) -> pd.DataFrame:

@@ -65,7 +65,9 @@ def exercise(li: Any, truth: dict[str, float], wait: Any, late_s: float = 0.0, b
     wait(1.0)
     li.buffer_pause()
     n = li.buffer_npts()
-    assert 64 <= n <= 65 + 64 * late_s  # 64 Hz for 1 s (and the first point at the start)
+    # 64 Hz for 1 s (and the first point at the start). On a scaled clock STRT may land late as well as
+    # PAUS, shortening the record: a quarter of `late_s` is allowed for that (a 32 Hz buffer still fails).
+    assert 64 * (1 - late_s / 4) <= n <= 65 + 64 * late_s
     if not binary:
         return
     li.ch1_databuffer.prepare_buffer_readout()

@@ -26,10 +26,9 @@ from labq.adaptive import design
 from labq.adaptive.spec import REFERENCE_TEMPERATURE_C
 from labq.protocol import PlannedPoint, Protocol
 from labq.runner.adaptive_fit import Fitted, Observation, expected_noise, fit_device, loss_terms, observation_of
+from labq.runner.conditions import pressure_settle_s, pressure_time_constant_s
 from labq.runner.measurement import Estimate, choose_method, expected_duration_s
 from labq.runner.tracking import Wiring
-
-PRESSURE_MOVE_S = 60.0  # beyond the hold: the controller's own approach (as `estimate_lab_time_s` assumes)
 
 
 class AdaptiveChooser:
@@ -55,6 +54,7 @@ class AdaptiveChooser:
         self.rate_c_per_min = _ramp_rate(bench_spec)
         self._terms = {key: self._loss_terms(*key) for key in self._devices()}
         self._probe_f0 = self._probes_and_f0(bench_spec)
+        self.pressure_tau_s = self._pressure_tau_s()
 
     # ---- the runner's interface ---------------------------------------------------------------------
     def stored(self, record: Any) -> None:
@@ -150,20 +150,50 @@ class AdaptiveChooser:
             return REFERENCE_TEMPERATURE_C, math.nan, False
         return float(last["setpoint"]["temperature_c"]), float(last["setpoint"]["pressure_pa"]), True
 
+    def _pressure_tau_s(self) -> float:
+        """The chamber's pressure time constant, fitted to the settling time of every pressure move so far
+        (a decision's first point: its lab time less the expected time of its measurement), so the cost of
+        a move follows `settle_pressure`'s rule on this bench (`labq.runner.conditions.pressure_settle_s`)."""
+        by_index = {o.index: o for o in self.observations}
+        moves, previous = [], None
+        for d in self.decisions:
+            if d["kind"] != "point":
+                continue
+            t, p = float(d["setpoint"]["temperature_c"]), float(d["setpoint"]["pressure_pa"])
+            first = by_index.get(d["points"][0]["index"]) if d.get("points") else None
+            if previous is not None and _same(previous[0], t) and p != previous[1] and first is not None:
+                seconds = first.duration_s - self._measured_s(first)
+                if math.isfinite(seconds):
+                    moves.append((previous[1], p, seconds))
+            previous = (t, p)
+        return pressure_time_constant_s(moves, self.protocol.settle)
+
+    def _measured_s(self, o: Observation) -> float:
+        """The expected lab seconds of a stored point's own measurement (its method at its measured Q)."""
+        from labq.model import resonance_frequency_hz
+
+        if not (math.isfinite(o.q) and o.q > 0):
+            return math.nan
+        f0 = float(resonance_frequency_hz(self.wiring[o.dut].device, o.mode, o.temperature_c))
+        return expected_duration_s(o.method, Estimate(f0, o.q), self.protocol.measure)
+
     def move_cost_s(self, to_t: float, to_p: float) -> float:
         """Lab seconds to reach a setpoint from the last one: ramp at the bench's limit, hold, pressure settling."""
         t, p, started = self._where()
         return self.move_between_s(t, p, to_t, to_p, started)
 
     def move_between_s(self, t: float, p: float, to_t: float, to_p: float, started: bool = True) -> float:
-        """Lab seconds from setpoint (t, p) to (to_t, to_p); `started` False: nothing is settled yet."""
+        """Lab seconds from setpoint (t, p) to (to_t, to_p); `started` False: nothing is settled yet.
+
+        A temperature move: the ramp at the bench's limit and the hold; a pressure move: the settling rule
+        of `settle_pressure` for the chamber's pressure time constant as this run has seen it."""
         settle = self.protocol.settle
         cost = 0.0
         if math.isfinite(to_t) and (not started or to_t != t):
             ramp = abs(to_t - t) / self.rate_c_per_min * 60.0 if self.rate_c_per_min else 0.0
             cost += ramp + settle.temperature_hold_s
         if math.isfinite(to_p) and to_p != p:
-            cost += settle.pressure_hold_s + PRESSURE_MOVE_S
+            cost += pressure_settle_s(p, to_p, settle, self.pressure_tau_s)
         return cost
 
     # ---- deciding ------------------------------------------------------------------------------------
@@ -172,6 +202,7 @@ class AdaptiveChooser:
 
     def _decide(self) -> None:
         spec = self.spec
+        self.pressure_tau_s = self._pressure_tau_s()
         fits = {key: self.fit(*key) for key in self._devices()}
         estimate, unmet = {}, {}
         for (dut, mode), f in fits.items():
@@ -198,6 +229,7 @@ class AdaptiveChooser:
             "budget_s": spec.budget_s,
             "estimate": estimate,
             "points_stored": len(self.observations),
+            "pressure_time_constant_s": self.pressure_tau_s,
         }
         if not any(unmet.values()):
             return self._stop(base, "every target σ is met")

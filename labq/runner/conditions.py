@@ -80,6 +80,41 @@ PRESSURE_STEADY = 5e-5  # relative change of the gauge between two polls below w
 PRESSURE_STEADY_MAX_S = 600.0  # at most this much longer than the tolerance hold
 
 
+PRESSURE_TIME_CONSTANT_PRIOR_S = 20.0  # a small turbo-pumped chamber's V/S, until a run's own moves say
+
+
+def pressure_settle_s(from_pa: float, to_pa: float, settle: Settle, time_constant_s: float) -> float:
+    """Lab seconds `settle_pressure` takes from `from_pa` to `to_pa` (NaN: from far away) when the chamber
+    approaches its new pressure at first order, P − P_to ∝ e^(−t/τ): into the ±tolerance band, the
+    tolerance hold, then the steady rule (two readings `poll_s` apart within `PRESSURE_STEADY`, i.e. the
+    relative offset below PRESSURE_STEADY / (1 − e^(−poll/τ))), each wait rounded up to whole polls."""
+    if to_pa == from_pa or not math.isfinite(to_pa):
+        return 0.0
+    tau, poll, tolerance = max(time_constant_s, 1e-3), settle.poll_s, settle.pressure_tolerance
+    offset = abs(from_pa / to_pa - 1.0) if math.isfinite(from_pa) and from_pa > 0 else 1.0
+    enter = tau * math.log(offset / tolerance) if offset > tolerance else 0.0
+    steady_offset = PRESSURE_STEADY / -math.expm1(-poll / tau)
+    steady = tau * math.log(min(offset, tolerance) / steady_offset) if min(offset, tolerance) > steady_offset else 0.0
+    after_hold = min(max(steady - settle.pressure_hold_s, 0.0), PRESSURE_STEADY_MAX_S)
+    polls = math.ceil(enter / poll) + math.ceil(settle.pressure_hold_s / poll) + 1 + math.ceil(after_hold / poll)
+    return poll * polls
+
+
+def pressure_time_constant_s(moves: list[tuple[float, float, float]], settle: Settle) -> float:
+    """The chamber's pressure time constant that best explains the observed settling times of moves
+    (from_pa, to_pa, seconds): a least-squares fit of ln(seconds) on a log grid 2 … 600 s; the prior
+    `PRESSURE_TIME_CONSTANT_PRIOR_S` without moves."""
+    usable = [(a, b, s) for a, b, s in moves if math.isfinite(a) and math.isfinite(b) and a != b and s > 0]
+    if not usable:
+        return PRESSURE_TIME_CONSTANT_PRIOR_S
+    grid = [2.0 * 1.05**k for k in range(118)]  # 2 … 600 s
+
+    def misfit(tau: float) -> float:
+        return sum((math.log(max(pressure_settle_s(a, b, settle, tau), 1.0)) - math.log(s)) ** 2 for a, b, s in usable)
+
+    return min(grid, key=misfit)
+
+
 def wait_for_steady_pressure(gauge: PressureGauge, settle: Settle, control: Control) -> list[str]:
     """Wait until two gauge readings `poll_s` apart differ by less than `PRESSURE_STEADY` (a flag if they
     still do after `PRESSURE_STEADY_MAX_S`).

@@ -288,3 +288,49 @@ def test_without_one_no_parameter_rests_on_a_single_measurement():
     point = strict.next_point()  # x rests on the one plateau point: without it, x is unknown
     assert point is not None and point.pressure_pa_set != 10.0  # not a third point where s is already known
     assert strict.decisions[-1]["estimate"]["open1/drive"]["extra_inverse_q"]["met"] is False
+
+
+class _FirstOrderChamber:
+    """A pressure controller and gauge: the pressure approaches each target at first order (V/S = tau)."""
+
+    def __init__(self, clock, start_pa: float, tau_s: float) -> None:
+        self.clock, self.tau_s = clock, tau_s
+        self.start_pa, self.target_pa, self.t0 = start_pa, start_pa, clock.now()
+
+    def pressure(self) -> float:
+        decay = math.exp(-(self.clock.now() - self.t0) / self.tau_s)
+        return self.target_pa + (self.start_pa - self.target_pa) * decay
+
+    def set_target_pa(self, pressure_pa: float) -> None:
+        self.start_pa, self.target_pa, self.t0 = self.pressure(), pressure_pa, self.clock.now()
+
+    def read_pressure_pa(self):
+        from labq.roles import GaugeReading, GaugeStatus
+
+        return GaugeReading(self.pressure(), GaugeStatus.OK)
+
+
+@pytest.mark.parametrize(("start", "target", "tau"), [(0.017, 11.4, 20.0), (11.4, 0.109, 20.0), (10.0, 30.0, 45.0)])
+def test_the_cost_of_a_pressure_move_is_what_settle_pressure_waits(start, target, tau):
+    from labq.clock import VirtualClock
+    from labq.protocol import Settle
+    from labq.runner.conditions import pressure_settle_s, settle_pressure
+    from labq.runner.control import Control
+
+    clock = VirtualClock()
+    chamber = _FirstOrderChamber(clock, start, tau)
+    settle = Settle()
+    assert settle_pressure(chamber, chamber, target, settle, Control(clock)) == []
+    waited = clock.now()
+    assert pressure_settle_s(start, target, settle, tau) == pytest.approx(waited, abs=2 * settle.poll_s)
+    assert waited > settle.pressure_hold_s + 60.0  # more than the old hold + 60 s: the steady wait counts
+
+
+def test_the_pressure_time_constant_is_learned_from_the_moves():
+    from labq.protocol import Settle
+    from labq.runner.conditions import PRESSURE_TIME_CONSTANT_PRIOR_S, pressure_settle_s, pressure_time_constant_s
+
+    settle = Settle()
+    assert pressure_time_constant_s([], settle) == PRESSURE_TIME_CONSTANT_PRIOR_S
+    moves = [(a, b, pressure_settle_s(a, b, settle, 60.0) + 3.0) for a, b in [(0.02, 10.0), (10.0, 0.1), (3.0, 30.0)]]
+    assert pressure_time_constant_s(moves, settle) == pytest.approx(60.0, rel=0.1)

@@ -38,6 +38,7 @@ from labq.store import open_run
 
 PARAMETERS = ("extra_inverse_q", "air_scale")
 TESTS = {"pressure": "paper_2018_pressure", "temperature": "paper_2018_temperature"}
+REPEAT_CORRELATION_S: float | None = None  # --repeat-correlation-s: override the shipped protocol's
 
 
 def run(protocol, seed: int, out: Path):
@@ -83,10 +84,13 @@ def adaptive_text(name: str, targets: dict[str, float], budget_s: float) -> str:
     """The shipped adaptive protocol with the fixed grid's σ as absolute targets and its lab time as budget."""
     text = builtin("protocol", f"{name}_adaptive").read_text(encoding="utf-8")
     head = text[: text.index("[adaptive]")]
+    shipped = load_protocol(builtin("protocol", f"{name}_adaptive")).adaptive
+    correlation_s = REPEAT_CORRELATION_S if REPEAT_CORRELATION_S is not None else shipped.repeat_correlation_s
     lines = [
         "[adaptive]",
         'parameters = ["extra_inverse_q", "air_scale"]',
         f"budget_s = {budget_s:.1f}",
+        f"repeat_correlation_s = {correlation_s:g}",
         "[adaptive.target]",
     ] + [f"{k} = {v:.6g}" for k, v in targets.items()]
     return head + "\n".join(lines) + "\n"
@@ -136,7 +140,10 @@ def main() -> None:
     parser.add_argument("--first-seed", type=int, default=1)
     parser.add_argument("--only", choices=sorted(TESTS))
     parser.add_argument("--out", type=Path, default=None, help="keep the run files here")
+    parser.add_argument("--repeat-correlation-s", type=float, default=None, help="override [adaptive]'s")
     args = parser.parse_args()
+    global REPEAT_CORRELATION_S
+    REPEAT_CORRELATION_S = args.repeat_correlation_s
     folder = args.out or Path(tempfile.mkdtemp(prefix="labq-adaptive-"))
     folder.mkdir(parents=True, exist_ok=True)
     rows = []

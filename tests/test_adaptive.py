@@ -334,3 +334,76 @@ def test_the_pressure_time_constant_is_learned_from_the_moves():
     assert pressure_time_constant_s([], settle) == PRESSURE_TIME_CONSTANT_PRIOR_S
     moves = [(a, b, pressure_settle_s(a, b, settle, 60.0) + 3.0) for a, b in [(0.02, 10.0), (10.0, 0.1), (3.0, 30.0)]]
     assert pressure_time_constant_s(moves, settle) == pytest.approx(60.0, rel=0.1)
+
+
+# ---- correlated repeats ------------------------------------------------------------------------------------
+def test_back_to_back_repeats_count_as_fewer_points_when_their_errors_are_correlated():
+    from dataclasses import replace
+
+    from labq.runner.adaptive_fit import effective_count, repeat_inflation
+
+    assert effective_count(1, 0.0, 300.0) == 1.0 and effective_count(5, 60.0, 0.0) == 5.0
+    assert effective_count(5, 60.0, 300.0) == pytest.approx(1.2) and effective_count(5, 3000.0, 300.0) == 5.0
+    chooser = _chooser(protocol_text())
+    obs = _observations(chooser, [0.05, 10.0, 10.0, 10.0, 10.0, 5.0], 2e-6, 0.97, 2e-4)
+    obs = [replace(o, time_s=100.0 + 15.0 * o.index) for o in obs]
+    factor = repeat_inflation(obs, 300.0)
+    run = math.sqrt(4 / (1 + 45.0 / 300.0))  # four points at 10 Pa over 45 s are worth 1.15
+    assert factor == pytest.approx([1.0, run, run, run, run, 1.0])
+    assert (repeat_inflation(obs, 0.0) == 1.0).all()
+    apart = [replace(o, time_s=1000.0 * o.index) for o in obs]  # far apart in time: independent
+    assert (repeat_inflation(apart, 300.0) == 1.0).all()
+
+
+def test_a_repeat_right_after_teaches_less_when_repeats_are_correlated():
+    text = protocol_text()
+    independent, correlated = (
+        _chooser(text),
+        _chooser(text.replace("[adaptive]\n", "[adaptive]\nrepeat_correlation_s = 300\n")),
+    )
+    gains = []
+    for chooser in (independent, correlated):
+        assert chooser.correlation_s in (0.0, 300.0)
+        obs = _observations(chooser, [0.05, 10.0, 5.0], 2e-6, 0.97, 2e-4)
+        chooser.observations = [
+            Observation(
+                o.index,
+                o.dut,
+                o.mode,
+                o.temperature_c,
+                o.pressure_pa,
+                o.q,
+                o.q_sigma,
+                o.method,
+                20.0,
+                20.0 * (o.index + 1),
+            )
+            for o in obs
+        ]
+        chooser.next_point()  # the first decision: some candidate
+        k = chooser.decisions[-1]["choice"]
+        chooser.observations.append(
+            Observation(
+                3, "open1", "drive", 20.0, chooser.candidates[k][1], obs[0].q, obs[0].q_sigma, "ringdown", 20.0, 80.0
+            )
+        )
+        fits = {key: chooser.fit(*key) for key in chooser._devices()}
+        scores = chooser.score(fits, {key: ["extra_inverse_q", "air_scale"] for key in fits})
+        gains.append(scores[k].gain)
+    assert gains[1] < 0.5 * gains[0]
+
+
+def test_batch_gains_take_independent_counts_per_candidate():
+    rng = np.random.default_rng(7)
+    m = rng.normal(size=(2, 2))
+    cov, rows, noise = m @ m.T + np.eye(2), rng.normal(size=(5, 2)), np.full(5, 0.1)
+    batches = np.array(design.BATCHES, dtype=float)
+    tiled = np.tile(batches, (5, 1))
+    names = ["a", "b"]
+    assert np.allclose(
+        design.gains_batch(cov, rows, noise, tiled, names, ["a"]),
+        design.gains_batch(cov, rows, noise, batches, names, ["a"]),
+    )
+    assert design.gains_batch(cov, rows, noise, tiled[:, :3], names, []).shape == (5, 3)  # nothing unpinned
+    halved = design.gains_batch(cov, rows, noise, tiled / 2, names, ["a"])
+    assert (halved < design.gains_batch(cov, rows, noise, tiled, names, ["a"])).all()

@@ -94,18 +94,20 @@ def gains_batch(
     parameters: Sequence[str],
     unpinned: Sequence[str],
 ) -> np.ndarray:
-    """`gain(...).joint` of m points at each of n candidates (`rows` n×k), for each m of `batches`: n×b."""
+    """`gain(...).joint` of m points at each of n candidates (`rows` n×k), for each m of `batches`: n×b.
+    `batches` (b, or n×b per candidate) counts independent points: σ² / m."""
     index = [parameters.index(p) for p in unpinned]
+    none = np.zeros((len(rows), _counts(batches).shape[1]))
     if not index:
-        return np.zeros((len(rows), len(batches)))
+        return none
     cj = rows @ covariance  # covariance is symmetric: each row's C j
     sub = covariance[np.ix_(index, index)]
     try:
         solved = np.linalg.solve(sub, cj[:, index].T).T
     except np.linalg.LinAlgError:
-        return np.zeros((len(rows), len(batches)))
+        return none
     quad = np.sum(cj[:, index] * solved, axis=1)
-    denominator = (sigma_log**2)[:, None] / batches[None, :] + np.sum(rows * cj, axis=1)[:, None]
+    denominator = (sigma_log**2)[:, None] / _counts(batches) + np.sum(rows * cj, axis=1)[:, None]
     drop = np.clip(quad[:, None] / denominator, 0.0, 1.0 - 1e-15)
     return -0.5 * np.log1p(-drop)
 
@@ -115,11 +117,17 @@ def reaches_batch(
 ) -> np.ndarray:
     """n×b: whether m points at each candidate bring every parameter i of `limits` to σ² ≤ limits[i]."""
     cj = rows @ covariance
-    denominator = (sigma_log**2)[:, None] / batches[None, :] + np.sum(rows * cj, axis=1)[:, None]
+    denominator = (sigma_log**2)[:, None] / _counts(batches) + np.sum(rows * cj, axis=1)[:, None]
     ok = np.ones(denominator.shape, dtype=bool)
     for i, limit in limits.items():
         ok &= covariance[i, i] - (cj[:, i] ** 2)[:, None] / denominator <= limit
     return ok
+
+
+def _counts(batches: np.ndarray) -> np.ndarray:
+    """Independent points per batch: a row of batch sizes for every candidate, or one row per candidate."""
+    batches = np.asarray(batches, dtype=float)
+    return batches if batches.ndim == 2 else batches[None, :]
 
 
 def _nats(drop: float) -> float:

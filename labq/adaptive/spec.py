@@ -9,6 +9,7 @@
     q_sigma_relative = 0.003           # σ(ln Q) assumed until the device's own points state theirs
     max_points = 200
     without_one = false                # true: no parameter may rest on one measurement (docs/adaptive.md)
+    repeat_correlation_s = 0           # repeats' errors correlated this long: n back-to-back count as fewer
     [adaptive.target]                  # stop when every σ is at or below its target
     extra_inverse_q = 2e-7             # absolute (1/Q)
     air_scale = { relative = 0.01 }    # σ / |value|
@@ -30,7 +31,16 @@ UNITS = {"extra_inverse_q": "1/Q", "air_scale": "x model", "extra_inverse_q_per_
 REFERENCE_TEMPERATURE_C = 20.0  # the temperature coefficient's reference: x(T) = x + x_T·(T − 20 °C)
 # Prior σ of each parameter before any point (the model's gas damping: the calibration's own prior).
 PRIOR_SIGMA = {"extra_inverse_q": 1e-4, "air_scale": 0.05, "extra_inverse_q_per_k": 1e-6}
-ADAPTIVE_KEYS = ("parameters", "target", "budget_s", "q_sigma_relative", "max_points", "prior_sigma", "without_one")
+ADAPTIVE_KEYS = (
+    "parameters",
+    "target",
+    "budget_s",
+    "q_sigma_relative",
+    "max_points",
+    "prior_sigma",
+    "without_one",
+    "repeat_correlation_s",
+)
 
 
 @dataclass(frozen=True)
@@ -60,6 +70,9 @@ class AdaptiveSpec:
     max_points: int
     prior_sigma: dict[str, float]
     without_one: bool = False  # judge the targets on the fit without its most influential point
+    # back-to-back repeats at one setpoint whose errors stay correlated this long count as fewer points
+    # (labq.runner.adaptive_fit.effective_count); 0: every point independent
+    repeat_correlation_s: float = 0.0
 
     def target_of(self, name: str) -> Target | None:
         return next((t for t in self.targets if t.parameter == name), None)
@@ -109,4 +122,5 @@ def parse_adaptive(table: Fields) -> AdaptiveSpec:
         max_points=table.integer("max_points", 500, minimum=1, maximum=B.PLAN_POINTS_MAX),
         prior_sigma=prior,
         without_one=table.boolean("without_one", False),
+        repeat_correlation_s=table.number("repeat_correlation_s", 0.0, nonnegative=True, maximum=B.WAIT_MAX_S),
     )

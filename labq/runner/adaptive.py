@@ -25,7 +25,16 @@ import numpy as np
 from labq.adaptive import design
 from labq.adaptive.spec import REFERENCE_TEMPERATURE_C
 from labq.protocol import PlannedPoint, Protocol
-from labq.runner.adaptive_fit import Fitted, Observation, expected_noise, fit_device, loss_terms, observation_of
+from labq.runner.adaptive_fit import (
+    Fitted,
+    Observation,
+    expected_noise,
+    fit_device,
+    loss_terms,
+    near_pressure,
+    near_temperature,
+    observation_of,
+)
 from labq.runner.conditions import pressure_settle_s, pressure_time_constant_s
 from labq.runner.measurement import Estimate, choose_method, expected_duration_s
 from labq.runner.tracking import Wiring
@@ -87,7 +96,33 @@ class AdaptiveChooser:
 
     def fit(self, dut: str, mode: str) -> Fitted:
         """The calibration of one device on the points stored so far."""
-        return fit_device(self.spec, self.wiring[dut], mode, self._observed(dut, mode))
+        return fit_device(self.spec, self.wiring[dut], mode, self._observed(dut, mode), self.correlation_s)
+
+    @property
+    def correlation_s(self) -> float:
+        """How long the errors of back-to-back repeats stay correlated (`[adaptive] repeat_correlation_s`;
+        0: independent)."""
+        return self.spec.repeat_correlation_s
+
+    def _repeating(self) -> tuple[int, int, float]:
+        """The candidate of the last decision, and the run of back-to-back points there so far (count and
+        the lab seconds they span, per device: the largest), which new points there would extend."""
+        last = next((d for d in reversed(self.decisions) if d["kind"] == "point"), None)
+        if last is None:
+            return -1, 0, 0.0
+        setpoint = last["setpoint"]
+        n, span = 0, 0.0
+        for key in self._devices():
+            mine = [o for o in self._observed(*key) if math.isfinite(o.time_s)]
+            run: list[Observation] = []
+            for o in reversed(mine):
+                t, p = setpoint["temperature_c"], setpoint["pressure_pa"]
+                if not (near_temperature(o.temperature_c, t) and near_pressure(o.pressure_pa, p)):
+                    break
+                run.append(o)
+            if run and len(run) >= n:
+                n, span = len(run), run[0].time_s - run[-1].time_s
+        return int(last["choice"]), n, span
 
     def _noise(self, dut: str, mode: str, method: str, fitted: Fitted) -> float:
         return expected_noise(self.spec, self._observed(dut, mode), method, fitted)
@@ -310,12 +345,33 @@ class AdaptiveChooser:
         )
         batches = np.array(design.BATCHES, dtype=float)
         limits = {key: self._limits(fits[key], unmet[key]) for key in keys}
+        current, n0, span0 = self._repeating()
+        lag = self.correlation_s
+
+        def worth(k: int, before: int, m: np.ndarray | float) -> np.ndarray:
+            """Independent points that m more back-to-back points at k are worth after `before` there (at
+            the last decision's candidate they extend the run of points stored there; `effective_count`)."""
+            n_prev, s_prev = (n0, span0) if k == current and n0 > 0 else (0, 0.0)
+            dt = measure_s[k]
+
+            def eff(count: np.ndarray) -> np.ndarray:
+                total = n_prev + count
+                span = s_prev + count * dt if n_prev > 0 else np.maximum(count - 1, 0) * dt
+                return np.where(total <= 1, total, np.minimum(total, 1.0 + span / lag))
+
+            m = np.asarray(m, dtype=float)
+            if not lag > 0:
+                return m  # independent repeats: m points are worth m
+            return np.maximum(eff(before + m) - eff(np.asarray(float(before))), 1e-6)
+
         out = []
         for k in range(n):
             gain, per = 0.0, {}
             one = {}
+            first_worth = float(worth(k, 0, 1.0))
             for key in keys:
-                g = design.gain(fits[key].covariance, rows[key][k], noise[key][k], names, unmet[key])
+                sigma1 = noise[key][k] / math.sqrt(first_worth)
+                g = design.gain(fits[key].covariance, rows[key][k], sigma1, names, unmet[key])
                 gain += g.joint
                 one[key] = g
                 per.update({f"{key[0]}/{key[1]}:{name}": v for name, v in g.per_parameter.items()})
@@ -324,7 +380,7 @@ class AdaptiveChooser:
                 first_cost = here[k] + m * measure_s[k]
                 g1, after = 0.0, {}
                 for key in keys:
-                    sigma = noise[key][k] / math.sqrt(m)
+                    sigma = noise[key][k] / math.sqrt(float(worth(k, 0, float(m))))
                     g1 += design.gain(fits[key].covariance, rows[key][k], sigma, names, unmet[key]).joint
                     after[key] = design.updated(fits[key].covariance, rows[key][k], sigma)
                 rate = g1 / max(first_cost, 1e-9)
@@ -332,9 +388,10 @@ class AdaptiveChooser:
                     best_rate, plan = rate, (m, -1, 0)
                 if first_cost < reach_s and all(_reaches(after[key], limits[key]) for key in keys):
                     reach_s, reach_plan = first_cost, (m, -1, 0)
+                counts = np.array([worth(j, m if j == k else 0, batches) for j in range(n)])  # n × b
                 reached = np.ones((n, len(batches)), dtype=bool)
                 for key in keys:
-                    reached &= design.reaches_batch(after[key], rows[key], noise[key], batches, limits[key])
+                    reached &= design.reaches_batch(after[key], rows[key], noise[key], counts, limits[key])
                 if reached.any():
                     cost_all = np.where(
                         reached, first_cost + between[k][:, None] + measure_s[:, None] * batches, np.inf
@@ -343,7 +400,7 @@ class AdaptiveChooser:
                     if cost_all[j, b] < reach_s:
                         reach_s, reach_plan = float(cost_all[j, b]), (m, int(j), int(batches[b]))
                 g2 = sum(
-                    design.gains_batch(after[key], rows[key], noise[key], batches, names, unmet[key]) for key in keys
+                    design.gains_batch(after[key], rows[key], noise[key], counts, names, unmet[key]) for key in keys
                 )
                 cost2 = first_cost + between[k][:, None] + measure_s[:, None] * batches[None, :]
                 rates = (g1 + g2) / np.maximum(cost2, 1e-9)
@@ -428,6 +485,17 @@ def preview(protocol: Protocol, bench_spec: Any, wiring: dict[str, Wiring], coun
         first = point.index == chooser.decisions[-1]["points"][0]["index"]
         cost = chooser.decisions[-1]["candidates"][k]["cost_s"] if first else 0.0
         chooser.observations.append(
-            Observation(point.index, point.dut, point.mode, t, point.pressure_pa_set, q, q * sigma, method, cost)
+            Observation(
+                point.index,
+                point.dut,
+                point.mode,
+                t,
+                point.pressure_pa_set,
+                q,
+                q * sigma,
+                method,
+                cost,
+                chooser.spent_s() + cost,
+            )
         )
     return chooser.decisions

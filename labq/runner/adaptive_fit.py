@@ -27,6 +27,7 @@ class Observation:
     q_sigma: float
     method: str
     duration_s: float
+    time_s: float = math.nan  # lab clock at the end of the point (NaN: unknown, taken as independent)
 
 
 def observation_of(record: Any) -> Observation:
@@ -47,6 +48,7 @@ def observation_of(record: Any) -> Observation:
         float(q_sigma),
         str(record.method),
         float(record.time_end_s - record.time_start_s),
+        float(record.time_end_s),
     )
 
 
@@ -63,9 +65,59 @@ class Fitted:
     full_sigmas: dict[str, float]  # the calibration's own σ (with every point)
 
 
-def fit_device(spec: AdaptiveSpec, wiring: Wiring, mode: str, observations: list[Observation]) -> Fitted:
+def effective_count(n: int, span_s: float, correlation_s: float) -> float:
+    """How many independent measurements `n` points taken over `span_s` are worth when their errors are
+    correlated over `correlation_s`: 1 + span/correlation, at most n (NaN span: n)."""
+    if n <= 1 or not math.isfinite(span_s) or not correlation_s > 0:
+        return float(n)
+    return float(min(n, 1.0 + max(span_s, 0.0) / correlation_s))
+
+
+def near_temperature(a: float, b: float) -> bool:
+    """The same temperature setpoint (within 0.5 K; both NaN: none)."""
+    return (math.isnan(a) and math.isnan(b)) or abs(a - b) < 0.5
+
+
+def near_pressure(a: float, b: float) -> bool:
+    """The same pressure setpoint (within 5 %; both NaN: none)."""
+    return (math.isnan(a) and math.isnan(b)) or (a > 0 and b > 0 and abs(math.log(a / b)) < 0.05)
+
+
+def _same_conditions(a: Observation, b: Observation) -> bool:
+    return near_temperature(a.temperature_c, b.temperature_c) and near_pressure(a.pressure_pa, b.pressure_pa)
+
+
+def repeat_inflation(observations: list[Observation], correlation_s: float) -> np.ndarray:
+    """Per point, the factor on its σ that makes a run of back-to-back repeats (consecutive points at the
+    same conditions) worth `effective_count` points, not n: σ·√(n / n_eff).
+
+    The die's temperature wanders with the chamber air, low-passed by the package (its thermal lag), and
+    a ring-down's error follows that wander through the lock-in's residual drive (docs/adaptive.md): on the
+    simulated lab the mean of 3-6 repeats 15 s apart was off by 2× its standard error (RMS over 18 runs
+    of repeats), as one point's σ would say. Points apart by more than the lag are independent."""
+    order = sorted(range(len(observations)), key=lambda i: (observations[i].time_s, observations[i].index))
+    out = np.ones(len(observations))
+    start = 0
+    while start < len(order):
+        end = start + 1
+        while end < len(order) and _same_conditions(observations[order[end - 1]], observations[order[end]]):
+            end += 1
+        group = [observations[i] for i in order[start:end]]
+        span = group[-1].time_s - group[0].time_s
+        n = len(group)
+        factor = math.sqrt(n / effective_count(n, span, correlation_s))
+        for i in order[start:end]:
+            out[i] = factor
+        start = end
+    return out
+
+
+def fit_device(
+    spec: AdaptiveSpec, wiring: Wiring, mode: str, observations: list[Observation], correlation_s: float = 0.0
+) -> Fitted:
     """The calibration of one device and mode on its stored points (the calibration's own fit);
-    `observations` are that device's and mode's."""
+    `observations` are that device's and mode's; back-to-back repeats within `correlation_s` count as
+    fewer points (`repeat_inflation`; 0: every point independent)."""
     from labq.report.calibrate import fit_log_q
 
     names = list(spec.parameters)
@@ -79,6 +131,7 @@ def fit_device(spec: AdaptiveSpec, wiring: Wiring, mode: str, observations: list
         inv_i, inv_a = loss_terms(wiring, mode, t, p)
         sig = np.array([o.q_sigma / o.q for o in obs])
         sig = np.where(np.isfinite(sig) & (sig > 0), sig, spec.q_sigma_relative)
+        sig = sig * repeat_inflation(obs, correlation_s)
         air_prior = spec.prior_sigma["air_scale"] if "air_scale" in names else None
         if len(obs) + (air_prior is not None) > len(names):
             fit = fit_log_q(

@@ -407,3 +407,49 @@ def test_batch_gains_take_independent_counts_per_candidate():
     assert design.gains_batch(cov, rows, noise, tiled[:, :3], names, []).shape == (5, 3)  # nothing unpinned
     halved = design.gains_batch(cov, rows, noise, tiled / 2, names, ["a"])
     assert (halved < design.gains_batch(cov, rows, noise, tiled, names, ["a"])).all()
+
+
+def test_a_temperature_move_costs_what_the_runs_own_moves_took_beyond_ramp_and_hold():
+    prepared = prepare(load_shipped("paper_2018_temperature_adaptive"), builtin("bench", "sim"))
+    chooser = AdaptiveChooser(prepared.protocol, prepared.bench_spec, prepared.wiring)
+    duts = prepared.protocol.duts
+    assert chooser.move_between_s(40.0, math.nan, 60.0, math.nan) == chooser.move_between_s(
+        40.0, math.nan, 60.0, math.nan, extra=False
+    )  # nothing seen yet: ramp and hold only
+    decisions, observations = [], []
+    for n, t in enumerate((20.0, 40.0)):
+        points = []
+        for dut in duts:
+            i = len(observations)
+            obs = Observation(i, dut, "drive", t, math.nan, 4e4, 40.0, "ringdown", 0.0, 0.0)
+            measured = chooser._measured_s(obs)
+            extra = 1000.0 / len(duts) if n == 1 else 0.0
+            observations.append(Observation(i, dut, "drive", t, math.nan, 4e4, 40.0, "ringdown", measured + extra, 0.0))
+            points.append({"index": i})
+        if n == 1:  # the first DUT's point also carries the ramp and the hold
+            o = observations[-len(duts)]
+            ramp_and_hold = chooser.move_between_s(20.0, math.nan, 40.0, math.nan, extra=False)
+            observations[-len(duts)] = Observation(
+                o.index,
+                o.dut,
+                o.mode,
+                o.temperature_c,
+                o.pressure_pa,
+                o.q,
+                o.q_sigma,
+                o.method,
+                o.duration_s + ramp_and_hold,
+                0.0,
+            )
+        decisions.append(
+            {"kind": "point", "n": n, "setpoint": {"temperature_c": t, "pressure_pa": math.nan}, "points": points}
+        )
+    chooser.observations, chooser.decisions = observations, decisions
+    assert chooser._temperature_extra_s() == pytest.approx(1000.0)
+    chooser.temperature_extra_s = chooser._temperature_extra_s()
+    plain = chooser.move_between_s(40.0, math.nan, 60.0, math.nan, extra=False)
+    assert chooser.move_between_s(40.0, math.nan, 60.0, math.nan) == pytest.approx(plain + 1000.0)
+
+
+def load_shipped(name: str):
+    return parse_protocol(builtin("protocol", name).read_text(encoding="utf-8"), name)

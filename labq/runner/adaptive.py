@@ -64,6 +64,7 @@ class AdaptiveChooser:
         self._terms = {key: self._loss_terms(*key) for key in self._devices()}
         self._probe_f0 = self._probes_and_f0(bench_spec)
         self.pressure_tau_s = self._pressure_tau_s()
+        self.temperature_extra_s = self._temperature_extra_s()
 
     # ---- the runner's interface ---------------------------------------------------------------------
     def stored(self, record: Any) -> None:
@@ -203,6 +204,27 @@ class AdaptiveChooser:
             previous = (t, p)
         return pressure_time_constant_s(moves, self.protocol.settle)
 
+    def _temperature_extra_s(self) -> float:
+        """What a temperature move has cost beyond the ramp, the hold and the measurements (the device's
+        lag: the f0 drift checks and their waits, the air's approach to its band): the median over the
+        run's temperature moves so far (a decision's points' lab time less the predicted ramp, hold and
+        measurement times); 0 before the first move."""
+        by_index = {o.index: o for o in self.observations}
+        extras, previous = [], None
+        for d in self.decisions:
+            if d["kind"] != "point":
+                continue
+            t, p = float(d["setpoint"]["temperature_c"]), float(d["setpoint"]["pressure_pa"])
+            mine = [by_index.get(q["index"]) for q in d.get("points", [])]
+            if previous is not None and math.isfinite(t) and t != previous[0] and mine and all(mine):
+                measured = sum(self._measured_s(o) for o in mine)
+                moved = self.move_between_s(previous[0], previous[1], t, p, extra=False)
+                seconds = sum(o.duration_s for o in mine) - measured - moved
+                if math.isfinite(seconds):
+                    extras.append(max(seconds, 0.0))
+            previous = (t, p)
+        return float(np.median(extras)) if extras else 0.0
+
     def _measured_s(self, o: Observation) -> float:
         """The expected lab seconds of a stored point's own measurement (its method at its measured Q)."""
         from labq.model import resonance_frequency_hz
@@ -217,16 +239,21 @@ class AdaptiveChooser:
         t, p, started = self._where()
         return self.move_between_s(t, p, to_t, to_p, started)
 
-    def move_between_s(self, t: float, p: float, to_t: float, to_p: float, started: bool = True) -> float:
+    def move_between_s(
+        self, t: float, p: float, to_t: float, to_p: float, started: bool = True, extra: bool = True
+    ) -> float:
         """Lab seconds from setpoint (t, p) to (to_t, to_p); `started` False: nothing is settled yet.
 
-        A temperature move: the ramp at the bench's limit and the hold; a pressure move: the settling rule
+        A temperature move: the ramp at the bench's limit, the hold and what the run's own temperature
+        moves took beyond them (`_temperature_extra_s`); a pressure move: the settling rule
         of `settle_pressure` for the chamber's pressure time constant as this run has seen it."""
         settle = self.protocol.settle
         cost = 0.0
         if math.isfinite(to_t) and (not started or to_t != t):
             ramp = abs(to_t - t) / self.rate_c_per_min * 60.0 if self.rate_c_per_min else 0.0
             cost += ramp + settle.temperature_hold_s
+            if extra and started:
+                cost += self.temperature_extra_s  # what the run's own moves took beyond ramp and hold
         if math.isfinite(to_p) and to_p != p:
             cost += pressure_settle_s(p, to_p, settle, self.pressure_tau_s)
         return cost
@@ -238,6 +265,7 @@ class AdaptiveChooser:
     def _decide(self) -> None:
         spec = self.spec
         self.pressure_tau_s = self._pressure_tau_s()
+        self.temperature_extra_s = self._temperature_extra_s()
         fits = {key: self.fit(*key) for key in self._devices()}
         estimate, unmet = {}, {}
         for (dut, mode), f in fits.items():
@@ -265,6 +293,7 @@ class AdaptiveChooser:
             "estimate": estimate,
             "points_stored": len(self.observations),
             "pressure_time_constant_s": self.pressure_tau_s,
+            "temperature_move_extra_s": self.temperature_extra_s,
         }
         if not any(unmet.values()):
             return self._stop(base, "every target σ is met")

@@ -18,6 +18,7 @@ Goal (issue 19): the fixed grid's precision in ≤ 1/3 of its lab time, truth wi
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import os
 import re
@@ -100,6 +101,9 @@ def one(test: str, seed: int, folder: Path) -> dict:
     name = TESTS[test]
     fixed_protocol = load_protocol(builtin("protocol", name))
     shipped = load_protocol(builtin("protocol", f"{name}_adaptive"))
+    if REPEAT_CORRELATION_S is not None:  # calibrate as the campaign judged its σ
+        spec = dataclasses.replace(shipped.adaptive, repeat_correlation_s=REPEAT_CORRELATION_S)
+        shipped = dataclasses.replace(shipped, adaptive=spec)
     t0 = time.perf_counter()
     prepared, _ = run(fixed_protocol, seed, folder / f"{test}-{seed}-fixed.h5")
     fixed, fixed_s, fixed_n = calibration(folder / f"{test}-{seed}-fixed.h5", shipped, prepared)

@@ -288,3 +288,168 @@ def test_without_one_no_parameter_rests_on_a_single_measurement():
     point = strict.next_point()  # x rests on the one plateau point: without it, x is unknown
     assert point is not None and point.pressure_pa_set != 10.0  # not a third point where s is already known
     assert strict.decisions[-1]["estimate"]["open1/drive"]["extra_inverse_q"]["met"] is False
+
+
+class _FirstOrderChamber:
+    """A pressure controller and gauge: the pressure approaches each target at first order (V/S = tau)."""
+
+    def __init__(self, clock, start_pa: float, tau_s: float) -> None:
+        self.clock, self.tau_s = clock, tau_s
+        self.start_pa, self.target_pa, self.t0 = start_pa, start_pa, clock.now()
+
+    def pressure(self) -> float:
+        decay = math.exp(-(self.clock.now() - self.t0) / self.tau_s)
+        return self.target_pa + (self.start_pa - self.target_pa) * decay
+
+    def set_target_pa(self, pressure_pa: float) -> None:
+        self.start_pa, self.target_pa, self.t0 = self.pressure(), pressure_pa, self.clock.now()
+
+    def read_pressure_pa(self):
+        from labq.roles import GaugeReading, GaugeStatus
+
+        return GaugeReading(self.pressure(), GaugeStatus.OK)
+
+
+@pytest.mark.parametrize(("start", "target", "tau"), [(0.017, 11.4, 20.0), (11.4, 0.109, 20.0), (10.0, 30.0, 45.0)])
+def test_the_cost_of_a_pressure_move_is_what_settle_pressure_waits(start, target, tau):
+    from labq.clock import VirtualClock
+    from labq.protocol import Settle
+    from labq.runner.conditions import pressure_settle_s, settle_pressure
+    from labq.runner.control import Control
+
+    clock = VirtualClock()
+    chamber = _FirstOrderChamber(clock, start, tau)
+    settle = Settle()
+    assert settle_pressure(chamber, chamber, target, settle, Control(clock)) == []
+    waited = clock.now()
+    assert pressure_settle_s(start, target, settle, tau) == pytest.approx(waited, abs=2 * settle.poll_s)
+    assert waited > settle.pressure_hold_s + 60.0  # more than the old hold + 60 s: the steady wait counts
+
+
+def test_the_pressure_time_constant_is_learned_from_the_moves():
+    from labq.protocol import Settle
+    from labq.runner.conditions import PRESSURE_TIME_CONSTANT_PRIOR_S, pressure_settle_s, pressure_time_constant_s
+
+    settle = Settle()
+    assert pressure_time_constant_s([], settle) == PRESSURE_TIME_CONSTANT_PRIOR_S
+    moves = [(a, b, pressure_settle_s(a, b, settle, 60.0) + 3.0) for a, b in [(0.02, 10.0), (10.0, 0.1), (3.0, 30.0)]]
+    assert pressure_time_constant_s(moves, settle) == pytest.approx(60.0, rel=0.1)
+
+
+# ---- correlated repeats ------------------------------------------------------------------------------------
+def test_back_to_back_repeats_count_as_fewer_points_when_their_errors_are_correlated():
+    from dataclasses import replace
+
+    from labq.runner.adaptive_fit import effective_count, repeat_inflation
+
+    assert effective_count(1, 0.0, 300.0) == 1.0 and effective_count(5, 60.0, 0.0) == 5.0
+    assert effective_count(5, 60.0, 300.0) == pytest.approx(1.2) and effective_count(5, 3000.0, 300.0) == 5.0
+    chooser = _chooser(protocol_text())
+    obs = _observations(chooser, [0.05, 10.0, 10.0, 10.0, 10.0, 5.0], 2e-6, 0.97, 2e-4)
+    obs = [replace(o, time_s=100.0 + 15.0 * o.index) for o in obs]
+    factor = repeat_inflation(obs, 300.0)
+    run = math.sqrt(4 / (1 + 45.0 / 300.0))  # four points at 10 Pa over 45 s are worth 1.15
+    assert factor == pytest.approx([1.0, run, run, run, run, 1.0])
+    assert (repeat_inflation(obs, 0.0) == 1.0).all()
+    apart = [replace(o, time_s=1000.0 * o.index) for o in obs]  # far apart in time: independent
+    assert (repeat_inflation(apart, 300.0) == 1.0).all()
+
+
+def test_a_repeat_right_after_teaches_less_when_repeats_are_correlated():
+    text = protocol_text()
+    independent, correlated = (
+        _chooser(text),
+        _chooser(text.replace("[adaptive]\n", "[adaptive]\nrepeat_correlation_s = 300\n")),
+    )
+    gains = []
+    for chooser in (independent, correlated):
+        assert chooser.correlation_s in (0.0, 300.0)
+        obs = _observations(chooser, [0.05, 10.0, 5.0], 2e-6, 0.97, 2e-4)
+        chooser.observations = [
+            Observation(
+                o.index,
+                o.dut,
+                o.mode,
+                o.temperature_c,
+                o.pressure_pa,
+                o.q,
+                o.q_sigma,
+                o.method,
+                20.0,
+                20.0 * (o.index + 1),
+            )
+            for o in obs
+        ]
+        chooser.next_point()  # the first decision: some candidate
+        k = chooser.decisions[-1]["choice"]
+        chooser.observations.append(
+            Observation(
+                3, "open1", "drive", 20.0, chooser.candidates[k][1], obs[0].q, obs[0].q_sigma, "ringdown", 20.0, 80.0
+            )
+        )
+        fits = {key: chooser.fit(*key) for key in chooser._devices()}
+        scores = chooser.score(fits, {key: ["extra_inverse_q", "air_scale"] for key in fits})
+        gains.append(scores[k].gain)
+    assert gains[1] < 0.5 * gains[0]
+
+
+def test_batch_gains_take_independent_counts_per_candidate():
+    rng = np.random.default_rng(7)
+    m = rng.normal(size=(2, 2))
+    cov, rows, noise = m @ m.T + np.eye(2), rng.normal(size=(5, 2)), np.full(5, 0.1)
+    batches = np.array(design.BATCHES, dtype=float)
+    tiled = np.tile(batches, (5, 1))
+    names = ["a", "b"]
+    assert np.allclose(
+        design.gains_batch(cov, rows, noise, tiled, names, ["a"]),
+        design.gains_batch(cov, rows, noise, batches, names, ["a"]),
+    )
+    assert design.gains_batch(cov, rows, noise, tiled[:, :3], names, []).shape == (5, 3)  # nothing unpinned
+    halved = design.gains_batch(cov, rows, noise, tiled / 2, names, ["a"])
+    assert (halved < design.gains_batch(cov, rows, noise, tiled, names, ["a"])).all()
+
+
+def test_a_temperature_move_costs_what_the_runs_own_moves_took_beyond_ramp_and_hold():
+    prepared = prepare(load_shipped("paper_2018_temperature_adaptive"), builtin("bench", "sim"))
+    chooser = AdaptiveChooser(prepared.protocol, prepared.bench_spec, prepared.wiring)
+    duts = prepared.protocol.duts
+    assert chooser.move_between_s(40.0, math.nan, 60.0, math.nan) == chooser.move_between_s(
+        40.0, math.nan, 60.0, math.nan, extra=False
+    )  # nothing seen yet: ramp and hold only
+    decisions, observations = [], []
+    for n, t in enumerate((20.0, 40.0)):
+        points = []
+        for dut in duts:
+            i = len(observations)
+            obs = Observation(i, dut, "drive", t, math.nan, 4e4, 40.0, "ringdown", 0.0, 0.0)
+            measured = chooser._measured_s(obs)
+            extra = 1000.0 / len(duts) if n == 1 else 0.0
+            observations.append(Observation(i, dut, "drive", t, math.nan, 4e4, 40.0, "ringdown", measured + extra, 0.0))
+            points.append({"index": i})
+        if n == 1:  # the first DUT's point also carries the ramp and the hold
+            o = observations[-len(duts)]
+            ramp_and_hold = chooser.move_between_s(20.0, math.nan, 40.0, math.nan, extra=False)
+            observations[-len(duts)] = Observation(
+                o.index,
+                o.dut,
+                o.mode,
+                o.temperature_c,
+                o.pressure_pa,
+                o.q,
+                o.q_sigma,
+                o.method,
+                o.duration_s + ramp_and_hold,
+                0.0,
+            )
+        decisions.append(
+            {"kind": "point", "n": n, "setpoint": {"temperature_c": t, "pressure_pa": math.nan}, "points": points}
+        )
+    chooser.observations, chooser.decisions = observations, decisions
+    assert chooser._temperature_extra_s() == pytest.approx(1000.0)
+    chooser.temperature_extra_s = chooser._temperature_extra_s()
+    plain = chooser.move_between_s(40.0, math.nan, 60.0, math.nan, extra=False)
+    assert chooser.move_between_s(40.0, math.nan, 60.0, math.nan) == pytest.approx(plain + 1000.0)
+
+
+def load_shipped(name: str):
+    return parse_protocol(builtin("protocol", name).read_text(encoding="utf-8"), name)

@@ -25,11 +25,19 @@ import numpy as np
 from labq.adaptive import design
 from labq.adaptive.spec import REFERENCE_TEMPERATURE_C
 from labq.protocol import PlannedPoint, Protocol
-from labq.runner.adaptive_fit import Fitted, Observation, expected_noise, fit_device, loss_terms, observation_of
+from labq.runner.adaptive_fit import (
+    Fitted,
+    Observation,
+    expected_noise,
+    fit_device,
+    loss_terms,
+    near_pressure,
+    near_temperature,
+    observation_of,
+)
+from labq.runner.conditions import pressure_settle_s, pressure_time_constant_s
 from labq.runner.measurement import Estimate, choose_method, expected_duration_s
 from labq.runner.tracking import Wiring
-
-PRESSURE_MOVE_S = 60.0  # beyond the hold: the controller's own approach (as `estimate_lab_time_s` assumes)
 
 
 class AdaptiveChooser:
@@ -55,6 +63,8 @@ class AdaptiveChooser:
         self.rate_c_per_min = _ramp_rate(bench_spec)
         self._terms = {key: self._loss_terms(*key) for key in self._devices()}
         self._probe_f0 = self._probes_and_f0(bench_spec)
+        self.pressure_tau_s = self._pressure_tau_s()
+        self.temperature_extra_s = self._temperature_extra_s()
 
     # ---- the runner's interface ---------------------------------------------------------------------
     def stored(self, record: Any) -> None:
@@ -87,7 +97,33 @@ class AdaptiveChooser:
 
     def fit(self, dut: str, mode: str) -> Fitted:
         """The calibration of one device on the points stored so far."""
-        return fit_device(self.spec, self.wiring[dut], mode, self._observed(dut, mode))
+        return fit_device(self.spec, self.wiring[dut], mode, self._observed(dut, mode), self.correlation_s)
+
+    @property
+    def correlation_s(self) -> float:
+        """How long the errors of back-to-back repeats stay correlated (`[adaptive] repeat_correlation_s`;
+        0: independent)."""
+        return self.spec.repeat_correlation_s
+
+    def _repeating(self) -> tuple[int, int, float]:
+        """The candidate of the last decision, and the run of back-to-back points there so far (count and
+        the lab seconds they span, per device: the largest), which new points there would extend."""
+        last = next((d for d in reversed(self.decisions) if d["kind"] == "point"), None)
+        if last is None:
+            return -1, 0, 0.0
+        setpoint = last["setpoint"]
+        n, span = 0, 0.0
+        for key in self._devices():
+            mine = [o for o in self._observed(*key) if math.isfinite(o.time_s)]
+            run: list[Observation] = []
+            for o in reversed(mine):
+                t, p = setpoint["temperature_c"], setpoint["pressure_pa"]
+                if not (near_temperature(o.temperature_c, t) and near_pressure(o.pressure_pa, p)):
+                    break
+                run.append(o)
+            if run and len(run) >= n:
+                n, span = len(run), run[0].time_s - run[-1].time_s
+        return int(last["choice"]), n, span
 
     def _noise(self, dut: str, mode: str, method: str, fitted: Fitted) -> float:
         return expected_noise(self.spec, self._observed(dut, mode), method, fitted)
@@ -150,20 +186,76 @@ class AdaptiveChooser:
             return REFERENCE_TEMPERATURE_C, math.nan, False
         return float(last["setpoint"]["temperature_c"]), float(last["setpoint"]["pressure_pa"]), True
 
+    def _pressure_tau_s(self) -> float:
+        """The chamber's pressure time constant, fitted to the settling time of every pressure move so far
+        (a decision's first point: its lab time less the expected time of its measurement), so the cost of
+        a move follows `settle_pressure`'s rule on this bench (`labq.runner.conditions.pressure_settle_s`)."""
+        by_index = {o.index: o for o in self.observations}
+        moves, previous = [], None
+        for d in self.decisions:
+            if d["kind"] != "point":
+                continue
+            t, p = float(d["setpoint"]["temperature_c"]), float(d["setpoint"]["pressure_pa"])
+            first = by_index.get(d["points"][0]["index"]) if d.get("points") else None
+            if previous is not None and _same(previous[0], t) and p != previous[1] and first is not None:
+                seconds = first.duration_s - self._measured_s(first)
+                if math.isfinite(seconds):
+                    moves.append((previous[1], p, seconds))
+            previous = (t, p)
+        return pressure_time_constant_s(moves, self.protocol.settle)
+
+    def _temperature_extra_s(self) -> float:
+        """What a temperature move has cost beyond the ramp, the hold and the measurements (the device's
+        lag: the f0 drift checks and their waits, the air's approach to its band): the median over the
+        run's temperature moves so far (a decision's points' lab time less the predicted ramp, hold and
+        measurement times); 0 before the first move."""
+        by_index = {o.index: o for o in self.observations}
+        extras, previous = [], None
+        for d in self.decisions:
+            if d["kind"] != "point":
+                continue
+            t, p = float(d["setpoint"]["temperature_c"]), float(d["setpoint"]["pressure_pa"])
+            mine = [by_index.get(q["index"]) for q in d.get("points", [])]
+            if previous is not None and math.isfinite(t) and t != previous[0] and mine and all(mine):
+                measured = sum(self._measured_s(o) for o in mine)
+                moved = self.move_between_s(previous[0], previous[1], t, p, extra=False)
+                seconds = sum(o.duration_s for o in mine) - measured - moved
+                if math.isfinite(seconds):
+                    extras.append(max(seconds, 0.0))
+            previous = (t, p)
+        return float(np.median(extras)) if extras else 0.0
+
+    def _measured_s(self, o: Observation) -> float:
+        """The expected lab seconds of a stored point's own measurement (its method at its measured Q)."""
+        from labq.model import resonance_frequency_hz
+
+        if not (math.isfinite(o.q) and o.q > 0):
+            return math.nan
+        f0 = float(resonance_frequency_hz(self.wiring[o.dut].device, o.mode, o.temperature_c))
+        return expected_duration_s(o.method, Estimate(f0, o.q), self.protocol.measure)
+
     def move_cost_s(self, to_t: float, to_p: float) -> float:
         """Lab seconds to reach a setpoint from the last one: ramp at the bench's limit, hold, pressure settling."""
         t, p, started = self._where()
         return self.move_between_s(t, p, to_t, to_p, started)
 
-    def move_between_s(self, t: float, p: float, to_t: float, to_p: float, started: bool = True) -> float:
-        """Lab seconds from setpoint (t, p) to (to_t, to_p); `started` False: nothing is settled yet."""
+    def move_between_s(
+        self, t: float, p: float, to_t: float, to_p: float, started: bool = True, extra: bool = True
+    ) -> float:
+        """Lab seconds from setpoint (t, p) to (to_t, to_p); `started` False: nothing is settled yet.
+
+        A temperature move: the ramp at the bench's limit, the hold and what the run's own temperature
+        moves took beyond them (`_temperature_extra_s`); a pressure move: the settling rule
+        of `settle_pressure` for the chamber's pressure time constant as this run has seen it."""
         settle = self.protocol.settle
         cost = 0.0
         if math.isfinite(to_t) and (not started or to_t != t):
             ramp = abs(to_t - t) / self.rate_c_per_min * 60.0 if self.rate_c_per_min else 0.0
             cost += ramp + settle.temperature_hold_s
+            if extra and started:
+                cost += self.temperature_extra_s  # what the run's own moves took beyond ramp and hold
         if math.isfinite(to_p) and to_p != p:
-            cost += settle.pressure_hold_s + PRESSURE_MOVE_S
+            cost += pressure_settle_s(p, to_p, settle, self.pressure_tau_s)
         return cost
 
     # ---- deciding ------------------------------------------------------------------------------------
@@ -172,6 +264,8 @@ class AdaptiveChooser:
 
     def _decide(self) -> None:
         spec = self.spec
+        self.pressure_tau_s = self._pressure_tau_s()
+        self.temperature_extra_s = self._temperature_extra_s()
         fits = {key: self.fit(*key) for key in self._devices()}
         estimate, unmet = {}, {}
         for (dut, mode), f in fits.items():
@@ -198,6 +292,8 @@ class AdaptiveChooser:
             "budget_s": spec.budget_s,
             "estimate": estimate,
             "points_stored": len(self.observations),
+            "pressure_time_constant_s": self.pressure_tau_s,
+            "temperature_move_extra_s": self.temperature_extra_s,
         }
         if not any(unmet.values()):
             return self._stop(base, "every target σ is met")
@@ -278,12 +374,33 @@ class AdaptiveChooser:
         )
         batches = np.array(design.BATCHES, dtype=float)
         limits = {key: self._limits(fits[key], unmet[key]) for key in keys}
+        current, n0, span0 = self._repeating()
+        lag = self.correlation_s
+
+        def worth(k: int, before: int, m: np.ndarray | float) -> np.ndarray:
+            """Independent points that m more back-to-back points at k are worth after `before` there (at
+            the last decision's candidate they extend the run of points stored there; `effective_count`)."""
+            n_prev, s_prev = (n0, span0) if k == current and n0 > 0 else (0, 0.0)
+            dt = measure_s[k]
+
+            def eff(count: np.ndarray) -> np.ndarray:
+                total = n_prev + count
+                span = s_prev + count * dt if n_prev > 0 else np.maximum(count - 1, 0) * dt
+                return np.where(total <= 1, total, np.minimum(total, 1.0 + span / lag))
+
+            m = np.asarray(m, dtype=float)
+            if not lag > 0:
+                return m  # independent repeats: m points are worth m
+            return np.maximum(eff(before + m) - eff(np.asarray(float(before))), 1e-6)
+
         out = []
         for k in range(n):
             gain, per = 0.0, {}
             one = {}
+            first_worth = float(worth(k, 0, 1.0))
             for key in keys:
-                g = design.gain(fits[key].covariance, rows[key][k], noise[key][k], names, unmet[key])
+                sigma1 = noise[key][k] / math.sqrt(first_worth)
+                g = design.gain(fits[key].covariance, rows[key][k], sigma1, names, unmet[key])
                 gain += g.joint
                 one[key] = g
                 per.update({f"{key[0]}/{key[1]}:{name}": v for name, v in g.per_parameter.items()})
@@ -292,7 +409,7 @@ class AdaptiveChooser:
                 first_cost = here[k] + m * measure_s[k]
                 g1, after = 0.0, {}
                 for key in keys:
-                    sigma = noise[key][k] / math.sqrt(m)
+                    sigma = noise[key][k] / math.sqrt(float(worth(k, 0, float(m))))
                     g1 += design.gain(fits[key].covariance, rows[key][k], sigma, names, unmet[key]).joint
                     after[key] = design.updated(fits[key].covariance, rows[key][k], sigma)
                 rate = g1 / max(first_cost, 1e-9)
@@ -300,9 +417,10 @@ class AdaptiveChooser:
                     best_rate, plan = rate, (m, -1, 0)
                 if first_cost < reach_s and all(_reaches(after[key], limits[key]) for key in keys):
                     reach_s, reach_plan = first_cost, (m, -1, 0)
+                counts = np.array([worth(j, m if j == k else 0, batches) for j in range(n)])  # n × b
                 reached = np.ones((n, len(batches)), dtype=bool)
                 for key in keys:
-                    reached &= design.reaches_batch(after[key], rows[key], noise[key], batches, limits[key])
+                    reached &= design.reaches_batch(after[key], rows[key], noise[key], counts, limits[key])
                 if reached.any():
                     cost_all = np.where(
                         reached, first_cost + between[k][:, None] + measure_s[:, None] * batches, np.inf
@@ -311,7 +429,7 @@ class AdaptiveChooser:
                     if cost_all[j, b] < reach_s:
                         reach_s, reach_plan = float(cost_all[j, b]), (m, int(j), int(batches[b]))
                 g2 = sum(
-                    design.gains_batch(after[key], rows[key], noise[key], batches, names, unmet[key]) for key in keys
+                    design.gains_batch(after[key], rows[key], noise[key], counts, names, unmet[key]) for key in keys
                 )
                 cost2 = first_cost + between[k][:, None] + measure_s[:, None] * batches[None, :]
                 rates = (g1 + g2) / np.maximum(cost2, 1e-9)
@@ -396,6 +514,17 @@ def preview(protocol: Protocol, bench_spec: Any, wiring: dict[str, Wiring], coun
         first = point.index == chooser.decisions[-1]["points"][0]["index"]
         cost = chooser.decisions[-1]["candidates"][k]["cost_s"] if first else 0.0
         chooser.observations.append(
-            Observation(point.index, point.dut, point.mode, t, point.pressure_pa_set, q, q * sigma, method, cost)
+            Observation(
+                point.index,
+                point.dut,
+                point.mode,
+                t,
+                point.pressure_pa_set,
+                q,
+                q * sigma,
+                method,
+                cost,
+                chooser.spent_s() + cost,
+            )
         )
     return chooser.decisions

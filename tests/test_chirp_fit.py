@@ -12,8 +12,10 @@ import pytest
 from scipy.integrate import quad
 from scipy.linalg import expm
 
+from labq.fit.ringdown import transient_s
 from labq.fit.synthetic import lockin_noise
-from labq.runner.chirp_fit import chirped_response, fit_ringdown_chirped
+from labq.runner import chirp_fit
+from labq.runner.chirp_fit import chirped_response, dropped_s, fit_ringdown_chirped
 
 F0_HZ, Q = 4004.25, 4.88e4
 TAU_S = Q / (math.pi * F0_HZ)
@@ -84,6 +86,30 @@ def test_q_under_a_chirp_with_the_drive_floor_is_unbiased(detuning):
         assert fit.q / Q - 1 == pytest.approx(0.0, abs=1e-4)
         assert fit.f0_hz == pytest.approx(F0_HZ, abs=2e-4)  # f0 at the cut (the filter's n·T delay removed)
     assert fit.extra["chirp_hz_per_s"] == pytest.approx(BETA_HZ_PER_S, rel=1e-3)
+
+
+def test_the_fit_keeps_the_record_from_two_filter_time_constants_after_the_cut(monkeypatch):
+    """The filter's transient is fitted (its rows span any state the filter held at the cut), so only 2 T
+    are left out, not the 10 T of its settling: the first, strongest samples stay, Q stays unbiased and
+    σ_Q shrinks (by ~20 % here, where 10 T is 0.26 τ)."""
+    t, clean, demod = simulated(0.5)
+    assert dropped_s(t, T_S, ORDER) == pytest.approx(2 * T_S)
+    sparse = np.arange(0.0, 20.0, 5 * T_S)  # a sample every 5 T: no transient rows, the full settling
+    assert dropped_s(sparse, T_S, ORDER) == pytest.approx(transient_s(T_S, ORDER))
+    row = lockin_noise(np.random.default_rng(5), (1, t.size), abs(clean[0]) / 2800.0, 1.0 / RATE_HZ, T_S, ORDER)[0]
+
+    def fit():
+        return fit_ringdown_chirped(
+            t, clean + row, demod, BETA_HZ_PER_S, time_constant_s=T_S, filter_order=ORDER, rate_sigma_hz_per_s=3e-5
+        )
+
+    near = fit()
+    assert near.extra["dropped_s"] == pytest.approx(2 * T_S)
+    assert abs(near.q / Q - 1) < 3 * near.q_sigma / Q
+    monkeypatch.setattr(chirp_fit, "SETTLE_TIME_CONSTANTS", 10.0)
+    late = fit()
+    assert late.extra["dropped_s"] == pytest.approx(10 * T_S)
+    assert near.q_sigma < 0.9 * late.q_sigma, (near.q_sigma, late.q_sigma)
 
 
 def test_sigma_covers_the_error_with_noise_and_a_wrong_predicted_rate():

@@ -138,7 +138,7 @@ def filter_transient_rows(
     return np.array(rows, dtype=complex) if rows else None
 
 
-def _start(v: np.ndarray, z: np.ndarray) -> list[np.ndarray]:
+def start_candidates(v: np.ndarray, z: np.ndarray) -> list[np.ndarray]:
     """Closed-form starts: detuning from the lag-1 phase (pulse pair), decay from a lag-m linear
     prediction z[j+m] = ρ z[j] + κ (Prony with a constant), on a uniform resampling."""
     n = v.size
@@ -179,7 +179,7 @@ def start_estimate(time_s: object, envelope: object) -> dict[str, float]:
     span = float(t[-1] - t[0])
     v = (t - t[0]) / span
     basis = _basis(v)
-    theta = _start(v, z)[0]
+    theta = start_candidates(v, z)[0]
     coef = varpro.project(z, basis(theta)[0])[1]
     a0 = coef[0] * np.exp((theta[0] - 1j * theta[1]) * t[0] / span)  # referred back to t = 0
     return {
@@ -364,7 +364,7 @@ def fit_ringdown(
     def fit(n_transient: int, with_chirp: bool, starts: list[np.ndarray], rho: np.ndarray) -> _Model:
         return _fit_model(v, z, transient, n_transient, residual, with_chirp, starts, rho)
 
-    full = fit(n_terms, bool(chirp), _start(v, z), white)
+    full = fit(n_terms, bool(chirp), start_candidates(v, z), white)
     # Lock-in samples taken faster than the filter forgets are correlated: each carries less than one
     # sample's information. Applied when the residuals show the filter's correlation (noise added after
     # the filter, as in some synthetic data, does not).

@@ -23,10 +23,11 @@ import numpy as np
 from scipy.special import erfcx
 
 from labq.fit import FitError, checks, varpro
-from labq.fit.ringdown import _start, filter_transient_rows, ringdown_flags, transient_s
+from labq.fit.ringdown import filter_transient_rows, ringdown_flags, start_candidates, transient_s
 from labq.results import FitResult
 
 SERIES_LIMIT = 1e-3  # |q/p²| below this: the asymptotic series of S (4 terms, error < 1e-9 relative)
+SETTLE_TIME_CONSTANTS = 2.0  # samples dropped after the cut, in filter time constants (see `dropped_s`)
 
 
 def chirped_response(p: np.ndarray, chirp: float) -> tuple[np.ndarray, np.ndarray]:
@@ -118,6 +119,21 @@ def _basis(
     return basis
 
 
+def dropped_s(time_s: np.ndarray, time_constant_s: float | None, filter_order: int | None) -> float:
+    """How much of the record after the cut the fit leaves out: `SETTLE_TIME_CONSTANTS`·T where the
+    filter's transient rows are fitted, else the full settling time of `transient_s` (10 T for 4 poles).
+
+    The rows t^j·e^{−t/T} span every state the n-pole filter can be in, so whatever it held at the cut
+    (the driven envelope, still rising) is fitted, not waited out; 2 T keeps a sample's timing
+    uncertainty at the cut out of the record. The ring-down's best samples are its first: dropping 10 T
+    (0.3 τ at T = τ/30) cost ~20 % of σ_Q on the ramp's records (benchmarks/campaign_time.py --modes d)."""
+    full = transient_s(time_constant_s, filter_order)
+    t = np.asarray(time_s, dtype=float)
+    if not full or filter_transient_rows(t, time_constant_s, filter_order) is None:
+        return full
+    return min(full, SETTLE_TIME_CONSTANTS * float(time_constant_s))
+
+
 def fit_ringdown_chirped(
     time_s: object,
     envelope: object,
@@ -137,7 +153,7 @@ def fit_ringdown_chirped(
     includes what the rate's remaining uncertainty contributes. `rate_sigma_hz_per_s` 0: the rate held
     at `beta_hz_per_s`; None: fitted freely."""
     t, z = checks.axis_and_response(time_s, envelope, "time_s", checks.MIN_RINGDOWN_SAMPLES)
-    drop = transient_s(time_constant_s, filter_order)
+    drop = dropped_s(t, time_constant_s, filter_order)
     keep = t >= t[0] + drop if drop else np.ones(t.size, dtype=bool)
     if np.count_nonzero(keep) < checks.MIN_RINGDOWN_SAMPLES:
         raise FitError(f"only {np.count_nonzero(keep)} sample(s) left after the lock-in transient ({drop:.3g} s)")
@@ -151,7 +167,7 @@ def fit_ringdown_chirped(
     transient = filter_transient_rows(t, time_constant_s, filter_order) if drop else None
     extra = None if transient is None else transient * turn[None, :]
     fixed_basis = _basis(v, span, t, beta_hz_per_s, filter_s, order, extra, False)
-    cands = [th for th in _start(v, z) if th[0] > 0] or [np.array([3.0, 0.0])]
+    cands = [th for th in start_candidates(v, z) if th[0] > 0] or [np.array([3.0, 0.0])]
     sol = varpro.solve(
         z,
         fixed_basis,

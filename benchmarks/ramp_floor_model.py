@@ -4,7 +4,7 @@ with the SR830's 4 mV drive floor, against a direct ODE solve of the envelope an
     python benchmarks/ramp_floor_model.py
 
 At the shipped ramp's conditions (paper_2018_temperature_ramp: f0 = 4004 Hz, Q = 4.9e4, f0 moving at
-−1.55 mHz/s, 0.5 V drive for 2.5τ then the 4 mV floor, a 4τ record, a 4-pole 100 ms filter at 64 Sa/s)
+−1.55 mHz/s, 0.5 V drive for 2.5τ then the 4 mV floor, a 6τ record, a 4-pole 100 ms filter at 64 Sa/s)
 the envelope dA/dt = −(γ/2 − iΔ(t))A + u(t) and the filter stages dy_k/dt = (y_{k−1} − y_k)/T are solved
 by scipy's solve_ivp (DOP853, rtol 1e-11) from a state settled on the floor. Printed:
 
@@ -30,7 +30,7 @@ F0_HZ, Q = 4004.25, 4.88e4
 BETA_HZ_PER_S = -1.55e-3  # 0.8 °C/min × −31 ppm/K × 4 kHz
 DRIVE_V, FLOOR_V = 0.5, 0.004
 TIME_CONSTANT_S, ORDER, RATE_HZ = 0.1, 4, 64.0
-EXCITE_TAU, RECORD_TAU = 2.5, 4.0  # the shipped ramp protocol's ringdown_excite_tau, ringdown_record_tau
+EXCITE_TAU, RECORD_TAU = 2.5, 6.0  # the shipped ramp protocol's ringdown_excite_tau, ringdown_record_tau
 
 
 def solve(detuning_hz: float, *, drive_v: float = DRIVE_V, floor_v: float = FLOOR_V, beta: float = BETA_HZ_PER_S):

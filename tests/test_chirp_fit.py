@@ -137,10 +137,10 @@ def test_sigma_covers_the_error_with_noise_and_a_wrong_predicted_rate():
     assert abs(np.mean(z)) < 0.8, z
 
 
-def test_a_ramp_ring_down_is_timing_checked_and_asks_the_rate_where_the_air_was_read():
+def test_a_ramp_ring_down_is_timing_checked_and_asks_the_rate_at_the_record_s_middle():
     """The ramp's ring-down goes through `measure_ringdown` (its copy in ramp.py lacked the clock check):
     a record whose lock-in timing disagrees with the client's is flagged `clock_mismatch`, and the lag
-    model's rate is asked at the start of the excitation."""
+    model's rate is asked at the record's middle (where the ramp starts the rate grows during it)."""
     from labq.protocol import Measure
     from labq.roles import Ringdown
     from labq.runner.measurement import Estimate
@@ -160,6 +160,6 @@ def test_a_ramp_ring_down_is_timing_checked_and_asks_the_rate_where_the_air_was_
 
     out = measure_ringdown_chirped(Probe(), Estimate(F0_HZ, Q, 0.5), Measure(), rate)  # type: ignore[arg-type]
     assert "clock_mismatch" in out.flags
-    assert asked == [pytest.approx(1000.0 - 9.7)]
+    assert asked == [pytest.approx(1000.0 + t[-1] / 2)]
     assert out.primary is not None and out.primary.q == pytest.approx(Q, rel=1e-4)
     assert out.primary.extra["q_sigma_drift"] > 0  # Q's own change during the record is in its σ

@@ -20,7 +20,7 @@ from labq.runner.air_loop import AirLoop
 from labq.runner.control import Control
 from labq.runner.device_settle import SetpointPlanner, bounded_setpoint, settle_device, soak
 from labq.runner.measurement import Estimate, Measurement, measure_point
-from labq.runner.ramp import RampSchedule, follow_ramp, measure_ringdown_chirped
+from labq.runner.ramp import RATE_HORIZON_S, RampSchedule, follow_ramp, measure_ringdown_chirped
 from labq.runner.thermal_lag import AirHistory, LagModel, RecordingChamber
 
 if TYPE_CHECKING:
@@ -149,7 +149,7 @@ class Campaign:
             return measure_point(probe, method, estimate, self.protocol.measure)
 
         def chirp(time_s: float) -> float:
-            return lag.slope_hz_per_k(lag.predict_c(time_s)) * lag.rate_c_per_s(time_s)
+            return lag.slope_hz_per_k(lag.predict_c(time_s)) * lag.rate_ahead_c_per_s(time_s, RATE_HORIZON_S)
 
         return measure_ringdown_chirped(probe, estimate, self.protocol.measure, chirp)
 

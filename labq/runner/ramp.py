@@ -69,6 +69,7 @@ def follow_ramp(
 
 RATE_PRIOR_REL = 0.02  # the lag model's predicted f0 rate, as a prior on the ring-down's chirp: ±2 % ...
 RATE_FLOOR_HZ_PER_S = 1e-5  # ... and at least ±10 µHz/s (a rate predicted near 0, at a ramp's turn)
+RATE_HORIZON_S = 60.0  # the air extrapolated at its slope this far past its last reading, for the rate
 
 
 def measure_ringdown_chirped(
@@ -79,14 +80,15 @@ def measure_ringdown_chirped(
     While the package warms at dT/dt, f0 moves at β = df0/dT · dT/dt and the free decay's phase gains
     π·β·t² (1.6 rad over a 5τ record at 0.8 °C/min here), and the SR830's 4 mV drive floor answers at a
     detuning that moves by ~0.2 linewidth: the fit carries both (labq/runner/chirp_fit.py). The rate is
-    fitted with the lag model's prediction as a prior (±`RATE_PRIOR_REL`): `chirp_hz_per_s(t)` taken
-    when the excitation began, where the chamber had just been read (later, the lag model holds the air
-    at its last reading and under-predicts a ramp's rate by the excitation over the lag, ~4 %). σ_Q
-    includes the rate's remaining uncertainty and Q's own change during the record (`drift_during`)."""
+    fitted with the lag model's prediction as a prior (±`RATE_PRIOR_REL`): `chirp_hz_per_s(t)` taken at the
+    record's middle (the constant rate that best stands for one changing linearly over the record, as it
+    does where the ramp starts), the caller's lag model extrapolating the air past its last reading
+    (`LagModel.rate_ahead_c_per_s`; held, it under-predicts a ramp's rate by ~5 % there). σ_Q includes the
+    rate's remaining uncertainty and Q's own change during the record (`drift_during`)."""
 
     def fit(trace: Ringdown) -> FitResult:
-        excite_s = float(trace.settings.get("excite_s", 0.0))
-        beta = chirp_hz_per_s(trace.drive_off_time_s - excite_s)
+        record_s = float(trace.time_s[-1]) if len(trace.time_s) else 0.0
+        beta = chirp_hz_per_s(trace.drive_off_time_s + record_s / 2)
         beta = beta if math.isfinite(beta) else 0.0
         result = fit_ringdown_chirped(
             trace.time_s,

@@ -4,6 +4,7 @@ checked against each resonator's own f0 (the resonator is its own thermometer).
     air = AirHistory(); air.add(t, chamber.read_temperature_c())     # every chamber reading
     lag = LagModel(air, f0_of_t, prior_s=600.0)                      # one per DUT and mode
     lag.predict_c(clock.now())                                       # the device temperature now
+    lag.rate_ahead_c_per_s(t, horizon_s=60.0)                        # its rate, the air extrapolated
     lag.observe(t, f0_hz, f0_sigma_hz); lag.infer_c(f0_hz, f0_sigma_hz)  # -> (T, σ_T)
 
 The device follows the air as dT_d/dt = (T_air - T_d)/τ (a package behind the air; docs/campaigns.md).
@@ -28,6 +29,7 @@ TAU_PRIOR_WIDTH = math.log(3.0)  # the prior on ln τ: a factor 3 either way is 
 SLOPE_PRIOR_PER_K = 0.5e-6  # the model's df/f per K may be off by ~0.5 ppm/K (of ~-31 ppm/K: 1.6 %)
 OFFSET_PRIOR = 1e-2  # a fabrication offset of f0 up to ~1 % (flat in practice)
 AIR_NOISE_K = 0.02  # what the chamber sensor's sampling cannot follow (its slow fluctuation)
+SLOPE_WINDOW_S = 60.0  # the air's slope, for a look-ahead, from its readings over this long
 REFERENCE_C = 20.0
 
 
@@ -74,6 +76,38 @@ class AirHistory:
         frac = (time_s - self.times_s[k]) / h
         air_then = self.air_c[k] + frac * (self.air_c[k + 1] - self.air_c[k])
         return _step(self._device[k], self.air_c[k], air_then, time_s - self.times_s[k])
+
+    def air_slope_c_per_s(self, window_s: float = SLOPE_WINDOW_S) -> float:
+        """The air's slope over its last readings: a least-squares line through those of the last
+        `window_s` (at least the last two), 0 with fewer than two readings."""
+        if len(self.times_s) < 2:
+            return 0.0
+        start = min(int(np.searchsorted(self.times_s, self.times_s[-1] - window_s, side="left")), len(self.times_s) - 2)
+        t = np.asarray(self.times_s[start:]) - self.times_s[-1]
+        a = np.asarray(self.air_c[start:])
+        return float(np.polyfit(t, a, 1)[0])
+
+    def device_ahead_c(self, time_s: float, horizon_s: float) -> tuple[np.ndarray, float]:
+        """(the device temperature for every τ, the air) at `time_s`, the air after its last reading not
+        held but extrapolated at its last readings' slope for up to `horizon_s` (then held).
+
+        `device_c` holds the air at its last reading: asked a few seconds later while the air ramps, it
+        lags the air by those seconds and under-predicts the device's rate by their share of τ (a ramp's
+        ring-down, read ~15 s after the chamber: ~5 % at a 300 s lag). Within the readings, as `device_c`."""
+        if not self.times_s or time_s <= self.times_s[-1] or horizon_s <= 0:
+            device = self.device_c(time_s)
+            if not self.times_s:
+                return device, math.nan
+            return device, self._air_at(time_s)
+        last_s, last_c = self.times_s[-1], self.air_c[-1]
+        ahead = min(time_s - last_s, horizon_s)
+        air_end = last_c + self.air_slope_c_per_s() * ahead
+        device = _step(self._device[-1], last_c, air_end, ahead)
+        return _step(device, air_end, air_end, time_s - last_s - ahead), air_end
+
+    def _air_at(self, time_s: float) -> float:
+        """The air at `time_s`: linear between readings, held outside them."""
+        return float(np.interp(time_s, self.times_s, self.air_c))
 
 
 def _step(device: np.ndarray, air0: float, air1: float, h: float) -> np.ndarray:
@@ -122,6 +156,15 @@ class LagModel:
             return math.nan
         k = max(int(np.searchsorted(self.air.times_s, time_s, side="right")) - 1, 0)
         return (self.air.air_c[k] - self.predict_c(time_s)) / self.tau_s
+
+    def rate_ahead_c_per_s(self, time_s: float, horizon_s: float) -> float:
+        """The device's rate at `time_s`, (air − device)/τ, the air after its last reading extrapolated at
+        its slope for up to `horizon_s` (`AirHistory.device_ahead_c`); `rate_c_per_s` holds it."""
+        if not len(self.air):
+            return math.nan
+        device, air = self.air.device_ahead_c(time_s, horizon_s)
+        j = self._tau_index()
+        return (air - float(device[j])) / float(TAU_GRID_S[j])  # the lag the device temperature was stepped with
 
     def slope_hz_per_k(self, temperature_c: float) -> float:
         """df0/dT of the device's learned f0(T) at `temperature_c`."""

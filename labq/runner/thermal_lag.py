@@ -29,7 +29,8 @@ TAU_PRIOR_WIDTH = math.log(3.0)  # the prior on ln τ: a factor 3 either way is 
 SLOPE_PRIOR_PER_K = 0.5e-6  # the model's df/f per K may be off by ~0.5 ppm/K (of ~-31 ppm/K: 1.6 %)
 OFFSET_PRIOR = 1e-2  # a fabrication offset of f0 up to ~1 % (flat in practice)
 AIR_NOISE_K = 0.02  # what the chamber sensor's sampling cannot follow (its slow fluctuation)
-SLOPE_WINDOW_S = 60.0  # the air's slope, for a look-ahead, from its readings over this long
+SLOPE_WINDOW_S = 150.0  # the air's slope, for a look-ahead, from its readings over this long (a chamber reads in
+# 0.05 °C steps: over 30 s that is 12 % of a 0.8 °C/min slope)
 REFERENCE_C = 20.0
 
 

@@ -12,8 +12,10 @@ import pytest
 from scipy.integrate import quad
 from scipy.linalg import expm
 
+from labq.fit.ringdown import transient_s
 from labq.fit.synthetic import lockin_noise
-from labq.runner.chirp_fit import chirped_response, fit_ringdown_chirped
+from labq.runner import chirp_fit
+from labq.runner.chirp_fit import chirped_response, dropped_s, fit_ringdown_chirped
 
 F0_HZ, Q = 4004.25, 4.88e4
 TAU_S = Q / (math.pi * F0_HZ)
@@ -86,6 +88,30 @@ def test_q_under_a_chirp_with_the_drive_floor_is_unbiased(detuning):
     assert fit.extra["chirp_hz_per_s"] == pytest.approx(BETA_HZ_PER_S, rel=1e-3)
 
 
+def test_the_fit_keeps_the_record_from_two_filter_time_constants_after_the_cut(monkeypatch):
+    """The filter's transient is fitted (its rows span any state the filter held at the cut), so only 2 T
+    are left out, not the 10 T of its settling: the first, strongest samples stay, Q stays unbiased and
+    σ_Q shrinks (by ~20 % here, where 10 T is 0.26 τ)."""
+    t, clean, demod = simulated(0.5)
+    assert dropped_s(t, T_S, ORDER) == pytest.approx(2 * T_S)
+    sparse = np.arange(0.0, 20.0, 5 * T_S)  # a sample every 5 T: no transient rows, the full settling
+    assert dropped_s(sparse, T_S, ORDER) == pytest.approx(transient_s(T_S, ORDER))
+    row = lockin_noise(np.random.default_rng(5), (1, t.size), abs(clean[0]) / 2800.0, 1.0 / RATE_HZ, T_S, ORDER)[0]
+
+    def fit():
+        return fit_ringdown_chirped(
+            t, clean + row, demod, BETA_HZ_PER_S, time_constant_s=T_S, filter_order=ORDER, rate_sigma_hz_per_s=3e-5
+        )
+
+    near = fit()
+    assert near.extra["dropped_s"] == pytest.approx(2 * T_S)
+    assert abs(near.q / Q - 1) < 3 * near.q_sigma / Q
+    monkeypatch.setattr(chirp_fit, "SETTLE_TIME_CONSTANTS", 10.0)
+    late = fit()
+    assert late.extra["dropped_s"] == pytest.approx(10 * T_S)
+    assert near.q_sigma < 0.9 * late.q_sigma, (near.q_sigma, late.q_sigma)
+
+
 def test_sigma_covers_the_error_with_noise_and_a_wrong_predicted_rate():
     """With lock-in noise (SNR 2800, as the simulated gyroscopes) and the rate predicted 4 % low with a
     ±2 % prior, Q's error stays within its σ: over 18 seeds the z scores have an RMS near 1 and no bias."""
@@ -111,10 +137,10 @@ def test_sigma_covers_the_error_with_noise_and_a_wrong_predicted_rate():
     assert abs(np.mean(z)) < 0.8, z
 
 
-def test_a_ramp_ring_down_is_timing_checked_and_asks_the_rate_where_the_air_was_read():
+def test_a_ramp_ring_down_is_timing_checked_and_asks_the_rate_at_the_record_s_middle():
     """The ramp's ring-down goes through `measure_ringdown` (its copy in ramp.py lacked the clock check):
     a record whose lock-in timing disagrees with the client's is flagged `clock_mismatch`, and the lag
-    model's rate is asked at the start of the excitation."""
+    model's rate is asked at the record's middle (where the ramp starts the rate grows during it)."""
     from labq.protocol import Measure
     from labq.roles import Ringdown
     from labq.runner.measurement import Estimate
@@ -134,6 +160,6 @@ def test_a_ramp_ring_down_is_timing_checked_and_asks_the_rate_where_the_air_was_
 
     out = measure_ringdown_chirped(Probe(), Estimate(F0_HZ, Q, 0.5), Measure(), rate)  # type: ignore[arg-type]
     assert "clock_mismatch" in out.flags
-    assert asked == [pytest.approx(1000.0 - 9.7)]
+    assert asked == [pytest.approx(1000.0 + t[-1] / 2)]
     assert out.primary is not None and out.primary.q == pytest.approx(Q, rel=1e-4)
     assert out.primary.extra["q_sigma_drift"] > 0  # Q's own change during the record is in its σ

@@ -71,9 +71,21 @@ class AirLoop:
         )
         self.t = float(time_s)
 
+    def state_c(self, time_s: float) -> float:
+        """The air at `time_s` by the best loop's own state (no reading's noise or resolution in it); NaN
+        before the first reading."""
+        if not math.isfinite(self.t):
+            return math.nan
+        k = self.best()
+        _, x, _ = _integrate(
+            self.ref[k : k + 1], self.x[k : k + 1], self.v[k : k + 1], self.setpoint, time_s - self.t, self.rate,
+            self.omega[k : k + 1], self.zeta[k : k + 1],
+        )  # fmt: skip
+        return float(x[0])
+
     def forecast(self, time_s: float, air_c: float, plans: np.ndarray, dt_s: float) -> np.ndarray:
         """The air (candidates × steps) under each plan's set points (one per `dt_s` from `time_s`), by the
-        best loop, its air started at the reading `air_c`."""
+        best loop, its air started at the reading `air_c` (NaN: at the loop's own state)."""
         k = self.best()
         ref, x, v = _integrate(
             self.ref[k : k + 1], self.x[k : k + 1], self.v[k : k + 1], self.setpoint, time_s - self.t, self.rate,

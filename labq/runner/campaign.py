@@ -10,7 +10,7 @@ measurement, lets it learn (`saw`) and say the device temperature to store (`dev
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -18,7 +18,7 @@ import numpy as np
 from labq.protocol import PlannedPoint, Protocol
 from labq.runner.air_loop import AirLoop
 from labq.runner.control import Control
-from labq.runner.device_settle import SetpointPlanner, bounded_setpoint, settle_device, soak
+from labq.runner.device_settle import SetpointPlanner, bounded_setpoint, settle_device, soak, still_ahead
 from labq.runner.measurement import Estimate, Measurement, measure_point
 from labq.runner.ramp import RampSchedule, follow_ramp, measure_ringdown_chirped
 from labq.runner.thermal_lag import AirHistory, LagModel, RecordingChamber
@@ -98,7 +98,18 @@ class Campaign:
             limits=self.limits,
             window=self.protocol.temperature_limits_c,
             planner=SetpointPlanner(self.air_loop, self._devices_and_lags),
+            still=lambda time_s: self._still_ahead(time_s, target_c),
         )
+
+    def _still_ahead(self, time_s: float, target_c: float) -> bool:
+        """`still_ahead` for every DUT: its predicted temperature, lag and f0's relative slope per K."""
+        states = []
+        for lag in self.lags.values():
+            device_c = lag.predict_c(time_s)
+            if math.isfinite(device_c):
+                per_k = lag.slope_hz_per_k(device_c) / float(lag.f0_model(np.array([device_c]))[0])
+                states.append((device_c, lag.tau_s, abs(per_k)))
+        return still_ahead(self.air_loop, states, time_s, target_c, self.protocol.settle)
 
     def _devices_and_lags(self, time_s: float) -> list[tuple[float, float]]:
         return [(lag.predict_c(time_s), lag.tau_s) for lag in self.lags.values()]
@@ -128,6 +139,22 @@ class Campaign:
         follow_ramp(self.chamber, self.ramp, slot_c, self.control, self.protocol.settle.poll_s, self._ahead_s)
         self._slot_started_s = self.control.clock.now()
 
+    def wait_for_drift(self, point: PlannedPoint, chamber: Any) -> None:
+        """The wait before a drift check measures again: `drift_wait_s`; after a device settle, only until
+        the forecast says the devices stay still (`_still_ahead`; the chamber read every poll, so the
+        prediction follows the air), at least one poll and at most `drift_wait_s`."""
+        settle, clock = self.protocol.settle, self.control.clock
+        lag = self.lags.get((point.dut, point.mode))
+        if self.protocol.settle_strategy != "device" or lag is None or chamber is None:
+            self.control.wait(settle.drift_wait_s)
+            return
+        end = clock.now() + settle.drift_wait_s
+        while (left := end - clock.now()) > 0:
+            self.control.wait(min(settle.poll_s, left))
+            chamber.read_temperature_c()
+            if self._still_ahead(clock.now(), point.temperature_c_set):
+                return
+
     def drift_check_wanted(self) -> bool:
         """The f0 drift check after a new temperature: not after a soak, not while ramping."""
         return self.protocol.settle_strategy != "soak" and self.ramp is None
@@ -152,6 +179,13 @@ class Campaign:
             return lag.slope_hz_per_k(lag.predict_c(time_s)) * lag.rate_c_per_s(time_s)
 
         return measure_ringdown_chirped(probe, estimate, self.protocol.measure, chirp)
+
+    def still_pair(self, first: Measurement, second: Measurement) -> Measurement:
+        """The drift check's last two ring-downs, once it found f0 still: after a device settle, one point
+        of both (`pooled_ringdowns`: Q their weighted mean, σ_Q/√2 for two alike), else `second` (today's)."""
+        if self.protocol.settle_strategy != "device" or self.ramp is not None:
+            return second
+        return pooled_ringdowns(first, second)
 
     def saw(self, point: PlannedPoint, measurement: Measurement) -> None:
         """A measurement's f0 teaches the DUT's lag model (a lost or failed fit teaches nothing)."""
@@ -181,6 +215,42 @@ class Campaign:
         moved = abs(lag.predict_c(end) - lag.predict_c(start))  # the device moves during the record ...
         sigma = math.hypot(sigma, moved / math.sqrt(12.0))  # ... : its temperature is a range, not a value
         return DeviceReading(temperature, {**extras, "device_temperature_sigma_c": sigma})
+
+
+def pooled_ringdowns(first: Measurement, second: Measurement) -> Measurement:
+    """`second` with its ring-down fit's Q replaced by the inverse-variance mean of both ring-downs' Q, its
+    σ that of the mean, scaled by the Birge ratio √χ² when the two differ by more than their σ say (the
+    ring-down's σ alone covers 51-57 % of its errors on the benchmark campaign, not 68 %).
+
+    Both are of the same device at the same temperature: the f0 drift check between them found f0 still
+    (the Q change over the pair, ≈0.35 %/K × 16 mK/min × 0.3 min, is far below σ_Q). f0 and the trace
+    stay the second's (the latest, which the tracker follows); the fit's `extra` keeps each ring-down's Q,
+    σ_Q and f0 (`pooled_q`, `pooled_q_sigma`, `pooled_f0_hz`), so the trace's own fit can be told apart.
+    Anything but two good ring-down fits is returned as `second`."""
+    a, b = first.primary, second.primary
+    if (
+        a is None
+        or b is None
+        or first.method != "ringdown"
+        or second.method != "ringdown"
+        or a.flags
+        or b.flags
+        or first.flags
+        or second.flags
+        or not all(math.isfinite(x) and x > 0 for x in (a.q, a.q_sigma, b.q, b.q_sigma))
+    ):
+        return second
+    wa, wb = 1.0 / a.q_sigma**2, 1.0 / b.q_sigma**2
+    q = (wa * a.q + wb * b.q) / (wa + wb)
+    scale = max(1.0, abs(a.q - b.q) / math.hypot(a.q_sigma, b.q_sigma))  # the two disagree: σ grows (Birge)
+    extra = {
+        **b.extra,
+        "pooled_q": [a.q, b.q],
+        "pooled_q_sigma": [a.q_sigma, b.q_sigma],
+        "pooled_f0_hz": [a.f0_hz, b.f0_hz],
+    }
+    fit = replace(b, q=q, q_sigma=scale * (wa + wb) ** -0.5, n=a.n + b.n, extra=extra)
+    return replace(second, fits=[fit, *second.fits[1:]])
 
 
 def measurement_span_s(measurement: Measurement, at_s: float) -> tuple[float, float]:

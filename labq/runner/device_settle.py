@@ -37,6 +37,8 @@ PLAN_STEP_S = 10.0  # the forecast's step
 PLAN_HORIZON_S = 1800.0  # how far ahead a plan is judged
 PLAN_LEVELS = 41  # boost levels across ±boost_max_c
 PLAN_TOLERANCE = 0.6  # a plan must land the forecast within this share of the tolerance (the forecast errs)
+RATE_MARGIN = 0.8  # settled: each device's predicted f0 drift below this share of `drift_ppm_per_min` ...
+STILL_AHEAD_S = 60.0  # ... and in the band, over this far ahead (the drift check's pair of ring-downs)
 
 
 def bounded_setpoint(
@@ -66,12 +68,17 @@ def settle_device(
     limits: Limits | None = None,
     window: tuple[float, float] | None = None,
     planner: SetpointPlanner | None = None,
+    still: Callable[[float], bool] | None = None,
 ) -> list[str]:
     """Drive the set point ahead until every predicted device temperature holds near `target_c`; flags if not.
 
     `predict(t)` gives each DUT's predicted device temperature at clock time `t`; `planner` (with
-    `boost = "plan"`) the set point to send, else the proportional law. The chamber is left at the target
-    itself (the boost removed) when this returns.
+    `boost = "plan"`) the set point to send, else the proportional law. `still(t)`, if given, says whether
+    every device will stay in the band and slower than `RATE_MARGIN` × `drift_ppm_per_min` over the next
+    `STILL_AHEAD_S`: once the hold is done, the settle also waits for that (polled, not restarting the
+    hold). So the f0 drift check that follows passes at its first pair of readings (a device crossing the
+    band at speed fails it, and costs `drift_wait_s` and two more ring-downs). The chamber is left at the
+    target itself (the boost removed) when this returns.
     """
     clock = control.clock
     setpoint = chamber.read_setpoint_c()
@@ -85,7 +92,7 @@ def settle_device(
         worst = max(devices, key=lambda d: abs(d - target_c)) if devices else target_c
         if abs(worst - target_c) <= settle.device_tolerance_c:
             in_band_since = cycle if in_band_since is None else in_band_since
-            if cycle - in_band_since >= settle.device_hold_s:
+            if cycle - in_band_since >= settle.device_hold_s and (still is None or still(cycle)):
                 break
         else:
             in_band_since = None
@@ -110,6 +117,30 @@ def settle_device(
         f"device temperature not settled: predicted {worst:.3f} °C after {clock.now() - begin:.0f} s "
         f"(target {target_c:g} °C)"
     ]
+
+
+def still_ahead(
+    loop: AirLoop, states: list[tuple[float, float, float]], time_s: float, target_c: float, settle: Settle
+) -> bool:
+    """Will every device stay within `device_tolerance_c` of `target_c`, its f0 slower than `RATE_MARGIN` ×
+    `drift_ppm_per_min`, over the next `STILL_AHEAD_S` (the drift check's pair of ring-downs), the set
+    point left at the target? `states`: per device (predicted temperature, lag τ, |d ln f0/dT| per K).
+
+    The air is forecast from the air loop's own state, not the last reading: the bench's sensor reads
+    0.1 °C (the Watlow F4's one decimal), and ±0.05 K of air is ±10 mK/min of a 300 s package's rate, more
+    than the 13 mK/min allowed at 0.5 ppm/min."""
+    start_air = loop.state_c(time_s)
+    if not math.isfinite(start_air):
+        return True  # no air read yet: nothing to forecast with
+    steps = max(1, round(STILL_AHEAD_S / PLAN_STEP_S))
+    air = loop.forecast(time_s, math.nan, np.full((1, steps), target_c), PLAN_STEP_S)
+    limit = RATE_MARGIN * settle.drift_ppm_per_min / 60e6  # relative f0 per second
+    for device_c, tau_s, per_k in states:
+        dev = device_forecast(device_c, tau_s, start_air, air, PLAN_STEP_S)[0]
+        rate = np.abs(np.diff(dev, prepend=device_c)) / PLAN_STEP_S
+        if np.any(np.abs(dev - target_c) > settle.device_tolerance_c) or np.any(rate * per_k > limit):
+            return False
+    return True
 
 
 class SetpointPlanner:

@@ -372,6 +372,7 @@ class Runner:
         check_drift = not math.isnan(key) and fresh and settle.drift_checks > 0
         check_drift = check_drift and self.campaign.drift_check_wanted()
         previous: FrequencyReading | None = None
+        earlier: tuple[Measurement, dict[str, float] | None] = (None, None)  # type: ignore[assignment]
         excursions = 0
         drift_checks = 0
         while True:
@@ -399,15 +400,18 @@ class Runner:
             current = FrequencyReading(primary.f0_hz, primary.f0_sigma_hz, (self.control.clock.now() + t0) / 2)
             if previous is not None:
                 rate = current.drift_ppm_per_min(previous)
-                if rate <= settle.drift_ppm_per_min:
+                if rate <= settle.drift_ppm_per_min:  # still: after a device settle, both readings count
+                    pair = self.campaign.still_pair(earlier[0], measurement)
+                    if pair is not measurement:
+                        measurement, truth = pair, _mean_truth_dicts(earlier[1], truth)
                     break
                 if drift_checks >= settle.drift_checks:
                     flags.append(f"f0 still drifting {rate:.2f} ppm/min after {drift_checks} checks")
                     break
-                waiting = f"{point.dut}: f0 drifts {rate:.2f} ppm/min; waiting {settle.drift_wait_s:g} s"
+                waiting = f"{point.dut}: f0 drifts {rate:.2f} ppm/min; waiting up to {settle.drift_wait_s:g} s"
                 self._status(waiting, "drift check")
-                self.control.wait(settle.drift_wait_s)
-            previous = current
+                self.campaign.wait_for_drift(point, self._shared(self.campaign.chamber))  # drift_wait_s, or less
+            previous, earlier = current, (measurement, truth)
             drift_checks += 1
             if math.isfinite(primary.q) and primary.q > 0:  # keeps q_per_f0 (σ from the drift during a record)
                 estimate = replace(estimate, f0_hz=primary.f0_hz, q=primary.q)
@@ -454,6 +458,13 @@ class FrequencyReading:
         excess = max(abs(self.f0_hz - earlier.f0_hz) - 2.0 * sigma, 0.0)
         minutes = max((self.time_s - earlier.time_s) / 60.0, 1e-9)
         return excess / earlier.f0_hz * 1e6 / minutes
+
+
+def _mean_truth_dicts(a: dict[str, float] | None, b: dict[str, float] | None) -> dict[str, float] | None:
+    """The truth over two measurements stored as one point (None on a real bench)."""
+    if a is None or b is None:
+        return a or b
+    return {k: (v + b[k]) / 2 for k, v in a.items()}
 
 
 def _mean_truth(a: Truth | None, b: Truth | None) -> dict[str, float] | None:

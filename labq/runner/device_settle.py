@@ -37,8 +37,8 @@ PLAN_STEP_S = 10.0  # the forecast's step
 PLAN_HORIZON_S = 1800.0  # how far ahead a plan is judged
 PLAN_LEVELS = 41  # boost levels across ±boost_max_c
 PLAN_TOLERANCE = 0.6  # a plan must land the forecast within this share of the tolerance (the forecast errs)
-RATE_MARGIN = 0.8  # settled: each device's predicted f0 drift below this share of `drift_ppm_per_min` ...
-STILL_AHEAD_S = 60.0  # ... and in the band, over this far ahead (the drift check's pair of ring-downs)
+RATE_MARGIN = 1.0  # settled: each device's forecast f0 drift at most this share of `drift_ppm_per_min` ...
+STILL_AHEAD_S = 40.0  # ... and in the band, over this far ahead (the drift check's pair of ring-downs, ~35 s)
 
 
 def bounded_setpoint(
@@ -128,7 +128,7 @@ def still_ahead(
 
     The air is forecast from the air loop's own state, not the last reading: the bench's sensor reads
     0.1 °C (the Watlow F4's one decimal), and ±0.05 K of air is ±10 mK/min of a 300 s package's rate, more
-    than the 13 mK/min allowed at 0.5 ppm/min."""
+    than the 16 mK/min that 0.5 ppm/min is at -31 ppm/K."""
     start_air = loop.state_c(time_s)
     if not math.isfinite(start_air):
         return True  # no air read yet: nothing to forecast with

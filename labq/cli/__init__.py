@@ -7,7 +7,15 @@ stderr and exit with status 2.
 
 from __future__ import annotations
 
+import os
 import sys
+
+# One BLAS thread, unless the user chose otherwise, set before anything imports numpy. labq's linear
+# algebra is on small matrices (a simulated probe's few states, a fit's few parameters over a few
+# thousand samples): OpenBLAS's thread pool only spins there, and on a 2-core machine the spinning takes
+# the core that `labq demo`'s second process, or `labq sim serve`'s keeper, needs. Measured: `labq demo`
+# 32 s of CPU and 20 s wall with OpenBLAS's default threads, 23 s and 14.5 s with one.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import typer
 

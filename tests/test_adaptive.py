@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -338,8 +339,6 @@ def test_the_pressure_time_constant_is_learned_from_the_moves():
 
 # ---- correlated repeats ------------------------------------------------------------------------------------
 def test_back_to_back_repeats_count_as_fewer_points_when_their_errors_are_correlated():
-    from dataclasses import replace
-
     from labq.runner.adaptive_fit import effective_count, repeat_inflation
 
     assert effective_count(1, 0.0, 300.0) == 1.0 and effective_count(5, 60.0, 0.0) == 5.0
@@ -365,21 +364,7 @@ def test_a_repeat_right_after_teaches_less_when_repeats_are_correlated():
     for chooser in (independent, correlated):
         assert chooser.correlation_s in (0.0, 300.0)
         obs = _observations(chooser, [0.05, 10.0, 5.0], 2e-6, 0.97, 2e-4)
-        chooser.observations = [
-            Observation(
-                o.index,
-                o.dut,
-                o.mode,
-                o.temperature_c,
-                o.pressure_pa,
-                o.q,
-                o.q_sigma,
-                o.method,
-                20.0,
-                20.0 * (o.index + 1),
-            )
-            for o in obs
-        ]
+        chooser.observations = [replace(o, duration_s=20.0, time_s=20.0 * (o.index + 1)) for o in obs]
         chooser.next_point()  # the first decision: some candidate
         k = chooser.decisions[-1]["choice"]
         chooser.observations.append(
@@ -429,18 +414,7 @@ def test_a_temperature_move_costs_what_the_runs_own_moves_took_beyond_ramp_and_h
         if n == 1:  # the first DUT's point also carries the ramp and the hold
             o = observations[-len(duts)]
             ramp_and_hold = chooser.move_between_s(20.0, math.nan, 40.0, math.nan, extra=False)
-            observations[-len(duts)] = Observation(
-                o.index,
-                o.dut,
-                o.mode,
-                o.temperature_c,
-                o.pressure_pa,
-                o.q,
-                o.q_sigma,
-                o.method,
-                o.duration_s + ramp_and_hold,
-                0.0,
-            )
+            observations[-len(duts)] = replace(o, duration_s=o.duration_s + ramp_and_hold)
         decisions.append(
             {"kind": "point", "n": n, "setpoint": {"temperature_c": t, "pressure_pa": math.nan}, "points": points}
         )

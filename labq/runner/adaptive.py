@@ -186,22 +186,31 @@ class AdaptiveChooser:
             return REFERENCE_TEMPERATURE_C, math.nan, False
         return float(last["setpoint"]["temperature_c"]), float(last["setpoint"]["pressure_pa"]), True
 
-    def _pressure_tau_s(self) -> float:
-        """The chamber's pressure time constant, fitted to the settling time of every pressure move so far
-        (a decision's first point: its lab time less the expected time of its measurement), so the cost of
-        a move follows `settle_pressure`'s rule on this bench (`labq.runner.conditions.pressure_settle_s`)."""
+    def _moves(self) -> list[tuple[float, float, float, float, list[Observation | None]]]:
+        """Each point decision after the first as (from T, from P, to T, to P, its stored points' observations
+        in order, None where a point is not stored yet)."""
         by_index = {o.index: o for o in self.observations}
         moves, previous = [], None
         for d in self.decisions:
             if d["kind"] != "point":
                 continue
             t, p = float(d["setpoint"]["temperature_c"]), float(d["setpoint"]["pressure_pa"])
-            first = by_index.get(d["points"][0]["index"]) if d.get("points") else None
-            if previous is not None and _same(previous[0], t) and p != previous[1] and first is not None:
+            if previous is not None:
+                moves.append((*previous, t, p, [by_index.get(q["index"]) for q in d.get("points", [])]))
+            previous = (t, p)
+        return moves
+
+    def _pressure_tau_s(self) -> float:
+        """The chamber's pressure time constant, fitted to the settling time of every pressure move so far
+        (a decision's first point: its lab time less the expected time of its measurement), so the cost of
+        a move follows `settle_pressure`'s rule on this bench (`labq.runner.conditions.pressure_settle_s`)."""
+        moves = []
+        for t0, p0, t, p, mine in self._moves():
+            first = mine[0] if mine else None
+            if _same(t0, t) and p != p0 and first is not None:
                 seconds = first.duration_s - self._measured_s(first)
                 if math.isfinite(seconds):
-                    moves.append((previous[1], p, seconds))
-            previous = (t, p)
+                    moves.append((p0, p, seconds))
         return pressure_time_constant_s(moves, self.protocol.settle)
 
     def _temperature_extra_s(self) -> float:
@@ -209,20 +218,14 @@ class AdaptiveChooser:
         lag: the f0 drift checks and their waits, the air's approach to its band): the median over the
         run's temperature moves so far (a decision's points' lab time less the predicted ramp, hold and
         measurement times); 0 before the first move."""
-        by_index = {o.index: o for o in self.observations}
-        extras, previous = [], None
-        for d in self.decisions:
-            if d["kind"] != "point":
-                continue
-            t, p = float(d["setpoint"]["temperature_c"]), float(d["setpoint"]["pressure_pa"])
-            mine = [by_index.get(q["index"]) for q in d.get("points", [])]
-            if previous is not None and math.isfinite(t) and t != previous[0] and mine and all(mine):
+        extras = []
+        for t0, p0, t, p, mine in self._moves():
+            if math.isfinite(t) and t != t0 and mine and all(mine):
                 measured = sum(self._measured_s(o) for o in mine)
-                moved = self.move_between_s(previous[0], previous[1], t, p, extra=False)
+                moved = self.move_between_s(t0, p0, t, p, extra=False)
                 seconds = sum(o.duration_s for o in mine) - measured - moved
                 if math.isfinite(seconds):
                     extras.append(max(seconds, 0.0))
-            previous = (t, p)
         return float(np.median(extras)) if extras else 0.0
 
     def _measured_s(self, o: Observation) -> float:

@@ -372,7 +372,7 @@ class Runner:
         check_drift = not math.isnan(key) and fresh and settle.drift_checks > 0
         check_drift = check_drift and self.campaign.drift_check_wanted()
         previous: FrequencyReading | None = None
-        earlier: tuple[Measurement, dict[str, float] | None] = (None, None)  # type: ignore[assignment]
+        earlier: tuple[Measurement, dict[str, float] | None] | None = None  # what `previous` was read from
         excursions = 0
         drift_checks = 0
         while True:
@@ -401,8 +401,8 @@ class Runner:
             if previous is not None:
                 rate = current.drift_ppm_per_min(previous)
                 if rate <= settle.drift_ppm_per_min:  # still: after a device settle, both readings count
-                    pair = self.campaign.still_pair(earlier[0], measurement)
-                    if pair is not measurement:
+                    pair = self.campaign.still_pair(earlier[0], measurement) if earlier else measurement
+                    if earlier and pair is not measurement:
                         measurement, truth = pair, _mean_truth_dicts(earlier[1], truth)
                     break
                 if drift_checks >= settle.drift_checks:
@@ -469,8 +469,4 @@ def _mean_truth_dicts(a: dict[str, float] | None, b: dict[str, float] | None) ->
 
 def _mean_truth(a: Truth | None, b: Truth | None) -> dict[str, float] | None:
     """The truth midway through a measurement, as the run file stores it (None on a real bench)."""
-    if a is None or b is None:
-        one = a or b
-        return one.as_dict() if one is not None else None
-    after = b.as_dict()
-    return {k: (v + after[k]) / 2 for k, v in a.as_dict().items()}
+    return _mean_truth_dicts(a.as_dict() if a is not None else None, b.as_dict() if b is not None else None)
